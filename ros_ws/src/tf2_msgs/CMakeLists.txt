@@ -1,0 +1,22 @@
+cmake_minimum_required(VERSION 3.5)
+project(tf2_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(geometry_msgs REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/TF2Error.msg"
+  "msg/TFMessage.msg"
+  "srv/FrameGraph.srv"
+  "action/LookupTransform.action"
+  DEPENDENCIES builtin_interfaces geometry_msgs
+)
+
+ament_package()
+
+include(${CMAKE_CURRENT_SOURCE_DIR}/../../cmake_fix_wheel_includes.cmake OPTIONAL RESULT_VARIABLE _fix)
+if(_fix)
+  workcell_fix_wheel_include_dirs()
+endif()

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Run the test suite with the environment the ROS tests need:
+# a unique ROS_DOMAIN_ID per run (parallel runs never see each other),
+# ROS_PYTHON_CHECK_FIELDS=1 (wrong field types raise instead of being coerced),
+# discovery on localhost only, and the shipped shared-memory transport profile.
+# Shared-memory files left by killed participants are removed afterwards.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+VENV=.venv
+export AMENT_PREFIX_PATH="$(pwd)/$VENV"
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( ( $$ % 200 ) + 10 ))}
+export ROS_PYTHON_CHECK_FIELDS=1
+export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$(pwd)/src/workcell/workcell/data/fastdds_shm.xml}
+export PYTHONDONTWRITEBYTECODE=1
+export MPLBACKEND=Agg
+JEMALLOC=$(ls /usr/lib/*-linux-gnu/libjemalloc.so.2 2>/dev/null | head -1)
+[ -n "$JEMALLOC" ] && export LD_PRELOAD="$JEMALLOC"
+before=$(ls /dev/shm 2>/dev/null | sort)
+echo "[test] ROS_DOMAIN_ID=$ROS_DOMAIN_ID"
+"$VENV/bin/python" -m pytest "$@"
+rc=$?
+# remove the Fast DDS shared-memory files this run created
+after=$(ls /dev/shm 2>/dev/null | sort)
+comm -13 <(echo "$before") <(echo "$after") | grep -E '^(fastrtps_|fast_datasharing|sem\.fastrtps_)' | while read -r f; do rm -f "/dev/shm/$f"; done
+exit $rc

@@ -1,0 +1,1 @@
+"""The `workcell` command and its subcommands."""
