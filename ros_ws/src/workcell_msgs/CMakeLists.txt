@@ -11,7 +11,9 @@ find_package(action_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ObjectLatents.msg"
   "srv/ResetScene.srv"
+  "srv/SetGoal.srv"
   "action/PickPlace.action"
+  "action/Rearrange.action"
   DEPENDENCIES std_msgs geometry_msgs builtin_interfaces action_msgs
 )
 
