@@ -1,0 +1,53 @@
+"""The ``main()`` of every workcell node: init, spin, clean shutdown, exit code.
+
+    def main(argv: list[str] | None = None) -> int:
+        return spin_node(MyNode, argv)
+
+- fills in the workcell ROS environment defaults before ``rclpy.init`` (discovery range,
+  shared-memory profile) when the node was started by hand;
+- Ctrl-C (SIGINT) and SIGTERM end the spin cleanly and return 0 (rclpy's own signal
+  handlers shut the context down; we catch what they raise);
+- a WorkcellError raised while building the node (bad parameter, missing checkpoint)
+  is logged as one line and returns 1, never a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+from workcell.env import apply_ros_environment
+from workcell.errors import WorkcellError
+
+
+def spin_node(make_node: Callable[[], object], argv: list[str] | None = None, executor: object | None = None) -> int:
+    """Create the node with ``make_node()`` and spin it until shutdown. Returns the exit code."""
+    apply_ros_environment()
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=sys.argv if argv is None else argv)
+    node = None
+    code = 0
+    try:
+        node = make_node()
+        if executor is None:
+            rclpy.spin(node)
+        else:
+            executor.add_node(node)  # type: ignore[attr-defined]
+            executor.spin()  # type: ignore[attr-defined]
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    except WorkcellError as exc:
+        name = getattr(node, "get_name", lambda: "node")() if node is not None else "node"
+        print(f"[{name}] error: {exc}", file=sys.stderr)
+        code = 1
+    finally:
+        if node is not None:
+            try:
+                node.destroy_node()  # type: ignore[attr-defined]
+            except Exception:  # noqa: BLE001 - best effort during shutdown
+                pass
+        if rclpy.ok():
+            rclpy.try_shutdown()
+    return code

@@ -1,0 +1,1 @@
+"""Small tools: probe nodes that check the ROS plumbing end to end."""
