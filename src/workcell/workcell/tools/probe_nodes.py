@@ -5,7 +5,7 @@ with a known pattern and a vision_msgs/Detection3DArray with known boxes, both s
 with the same time (workcell.tools.probe_pattern computes them from the stamp).
 
 ``probe_listener`` subscribes to both, rebuilds the expected messages from each received
-stamp and compares the serialised (CDR) bytes. It writes a JSON summary to
+stamp and compares every field (pixels byte for byte). It writes a JSON summary to
 ``result_path`` (atomically, twice a second and at shutdown):
 ``{"image": {"received", "intact", "corrupt", "missed"}, "detections": {...},
 "done": bool, ...}``. ``done`` turns true once ``expect_count`` intact messages of each kind
@@ -24,10 +24,8 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
-from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image
 from vision_msgs.msg import Detection3DArray
 
@@ -137,6 +135,25 @@ def expected_messages(stamp_ns: int, cfg: ProbeConfig) -> tuple[Image, Detection
     return img, dets
 
 
+def _differing_fields(got: Image | Detection3DArray, want: Image | Detection3DArray) -> list[str]:
+    """Names of the top-level fields that differ (image pixels compared byte for byte).
+
+    Fields, not CDR bytes: the serialiser leaves alignment padding uninitialised, so two
+    serialisations of equal messages can differ in a few padding bytes.
+    """
+    out = []
+    for name in got.get_fields_and_field_types():
+        a, b = getattr(got, name), getattr(want, name)
+        if name == "data" and isinstance(got, Image):
+            da, db = memoryview(a).tobytes(), memoryview(b).tobytes()
+            if da != db:
+                n = sum(x != y for x, y in zip(da, db)) + abs(len(da) - len(db))
+                out.append(f"data ({n} of {len(db)} bytes)")
+        elif a != b:
+            out.append(name)
+    return out
+
+
 class ProbeTalker(Node):
     """Publishes the probe image + detections at ``rate_hz``."""
 
@@ -211,10 +228,9 @@ class ProbeListener(Node):
             expected = expected_messages(stamp_ns, self.cfg)[0 if kind == "image" else 1]
             if isinstance(msg, Image) and (msg.width, msg.height) != (self.cfg.width, self.cfg.height):
                 raise InputError(f"image is {msg.width}x{msg.height}, expected {self.cfg.width}x{self.cfg.height}")
-            got, want = serialize_message(msg), serialize_message(expected)
-            if got != want:
-                n_diff = sum(a != b for a, b in zip(got, want)) + abs(len(got) - len(want))
-                raise InputError(f"{kind} stamped {stamp_ns} differs from the sent one in {n_diff} of {len(want)} bytes")
+            differs = _differing_fields(msg, expected)
+            if differs:
+                raise InputError(f"{kind} stamped {stamp_ns} differs from the sent one in {', '.join(differs)}")
         except InputError as exc:
             tally.corrupt += 1
             tally.last_error = self.stats.rejected(exc)
@@ -255,6 +271,10 @@ class ProbeListener(Node):
             "pid": os.getpid(),
         }
 
+    def destroy_node(self) -> None:
+        self.write_result()  # the final summary, also after Ctrl-C / SIGTERM
+        super().destroy_node()
+
     def write_result(self) -> None:
         if not self.cfg.result_path:
             return
@@ -274,9 +294,4 @@ def talker_main(args: list[str] | None = None) -> int:
 
 
 def listener_main(args: list[str] | None = None) -> int:
-    def make() -> ProbeListener:
-        node = ProbeListener()
-        rclpy.get_default_context().on_shutdown(node.write_result)
-        return node
-
-    return spin_node(make, args)
+    return spin_node(ProbeListener, args)
