@@ -106,6 +106,9 @@ class BagWriter:
         self._open_bytes = 0
         self.messages_flushed = 0
         """Messages in closed chunks (on disk): what a crash cannot take away."""
+        self.flushed_counts: dict[str, int] = {}
+        self.chunks_closed = 0
+        """The same, per topic."""
         self.file_name = file_name or f"{self.path.name}_0.mcap"
 
     # --- lifecycle -------------------------------------------------------------------
@@ -209,16 +212,17 @@ class BagWriter:
         if self.config.fsync:
             os.fsync(self._stream.fileno())
         self.messages_flushed = self.message_count
+        self.flushed_counts = dict(self._counts)
+        self.chunks_closed += 1
         self._unflushed = 0
         self._open_bytes = 0
         self._last_flush = time.monotonic()
 
     def flush(self) -> None:
         """Close the open chunk and push it to the OS (and to disk with ``fsync``)."""
-        if self._writer is None:
+        if self._writer is None or not self._unflushed:
             return
-        if self._unflushed:
-            self._writer.flush()  # closes the open chunk (public mcap API) and flushes the stream
+        self._writer.flush()  # closes the open chunk (public mcap API) and flushes the stream
         self._on_chunk_closed()
 
     def maybe_flush(self) -> bool:
@@ -284,6 +288,7 @@ class BagWriter:
         finally:
             self._stream.close()
         self.messages_flushed = self.message_count
+        self.flushed_counts = dict(self._counts)
         write_metadata_yaml(self.path, info)
 
 
