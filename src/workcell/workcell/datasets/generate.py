@@ -83,6 +83,24 @@ def _work(job: tuple[int, str, str]) -> tuple[int, float, int]:
 
 
 # --- driver ----------------------------------------------------------------------------------
+def _code_version() -> dict[str, Any]:
+    """Git commit of the checkout and whether the simulator's sources differ from it (provenance)."""
+    import subprocess
+
+    here = Path(__file__).resolve().parents[4]
+    try:
+        head = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(
+            ["git", "-C", str(here), "status", "--porcelain", "--", "src/sim_bridge"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        return {"git_head": head.stdout.strip(), "sim_sources_modified": bool(dirty.stdout.strip())}
+    except (OSError, subprocess.SubprocessError):
+        return {}
+
+
 def _meta_for(req: GenerateRequest, cfg: Any) -> dict[str, Any]:
     spec = KINDS[req.kind]
     object_set = "heldout" if req.heldout else "train"
@@ -94,6 +112,7 @@ def _meta_for(req: GenerateRequest, cfg: Any) -> dict[str, Any]:
         "catalogue": spec.catalogue(object_set),
         "seed_ranges": {k: [v, v + SEED_RANGE_SIZE] for k, v in SEED_BASES.items()},
         "splits": {},
+        "code": _code_version(),
     }
 
 

@@ -23,26 +23,36 @@ from workcell.errors import ConfigError, DatasetError
 class TabletopConfig:
     """Static multi-view RGB-D scenes (DreamUp3D / ObPose static setting).
 
-    resolution: square image size (ObPose uses 128). n_views: cameras on a ring around the table;
-    view 0 is the front view (+x side, facing the robot), the others follow at 360/n_views degrees.
-    min_objects/max_objects: objects per scene (inclusive). camera_radius/camera_height: ring
-    geometry (m); jitter_deg / jitter_m perturb each view's azimuth and eye position. target_z:
-    height of the point the cameras look at. n_points: ground-truth surface points per object.
-    noise: apply the sim's depth noise model. camera_model: d435 | d415 intrinsics.
+    resolution: square image size (ObPose uses 128).
+    views: one (azimuth deg, radius m, height m) per camera around the workspace centre; view 0 is
+    the front view (+x side, facing the robot). The robot stands at -x, so no camera is put behind
+    it: two side views and a high front view complete the four.
+    target: the point every camera looks at (the centre of the sim's object workspace, world m).
+    jitter_deg / jitter_m: random perturbation of each view's azimuth and eye/target position.
+    min_objects/max_objects: objects per scene (inclusive).
+    n_points: ground-truth surface points per object. noise: apply the sim's sensor noise model.
+    camera_model: d435 | d415 intrinsics.
     """
 
     resolution: int = 128
-    n_views: int = 4
-    min_objects: int = 2
-    max_objects: int = 4
-    camera_radius: float = 0.62
-    camera_height: float = 0.50
+    views: tuple[tuple[float, float, float], ...] = (
+        (0.0, 0.52, 0.42),
+        (95.0, 0.52, 0.42),
+        (-95.0, 0.52, 0.42),
+        (20.0, 0.28, 0.75),
+    )
+    target: tuple[float, float, float] = (-0.015, 0.0, 0.03)
     jitter_deg: float = 8.0
     jitter_m: float = 0.03
-    target_z: float = 0.03
+    min_objects: int = 2
+    max_objects: int = 4
     n_points: int = 2048
     noise: bool = True
     camera_model: str = "d435"
+
+    @property
+    def n_views(self) -> int:
+        return len(self.views)
 
 
 @dataclass(frozen=True)
@@ -53,18 +63,22 @@ class PushingConfig:
     min_objects/max_objects: objects per video (P2D: up to 3). camera_eye/camera_target: the
     fixed front camera (world, m). push_height: end-effector height above the table (m).
     push_length: (min, max) length of the straight horizontal line (m). push_through_object:
-    aim the line through a random object so that something moves. noise: depth noise model.
+    aim the line through a random object so that something moves. steps_per_frame: physics
+    steps (240 Hz) between frames; settle_steps: steps after putting the arm at the start.
+    noise: sensor noise model.
     """
 
     resolution: int = 128
     n_frames: int = 20
     min_objects: int = 1
     max_objects: int = 3
-    camera_eye: tuple[float, float, float] = (0.75, 0.0, 0.55)
-    camera_target: tuple[float, float, float] = (-0.05, 0.0, 0.05)
+    camera_eye: tuple[float, float, float] = (0.70, 0.0, 0.70)
+    camera_target: tuple[float, float, float] = (-0.15, 0.0, 0.0)
     push_height: float = 0.035
     push_length: tuple[float, float] = (0.25, 0.40)
     push_through_object: bool = True
+    steps_per_frame: int = 24
+    settle_steps: int = 30
     noise: bool = True
     camera_model: str = "d435"
 
@@ -72,12 +86,10 @@ class PushingConfig:
 @dataclass(frozen=True)
 class Video3DConfig:
     """RGB-D videos of pushed objects for the ObPose video setting: PushingConfig plus optional
-    extra views on the TabletopConfig ring (n_views = 1 keeps the front camera only)."""
+    extra views from TabletopConfig's view list (n_views = 1 keeps the front camera only)."""
 
     pushing: PushingConfig = PushingConfig(n_frames=10)
     n_views: int = 1
-    camera_radius: float = 0.62
-    camera_height: float = 0.50
 
 
 @dataclass(frozen=True)
@@ -87,7 +99,7 @@ class PairsConfig:
     scene: the TabletopConfig of both scenes (n_views may be reduced: matching uses view 0).
     """
 
-    scene: TabletopConfig = TabletopConfig(n_views=1)
+    scene: TabletopConfig = TabletopConfig(views=((0.0, 0.52, 0.42),))
 
 
 # --- helpers ---------------------------------------------------------------------------------
@@ -101,13 +113,14 @@ def _camera(model: str, res: int, eye, target):
 
 
 def ring_views(cfg: TabletopConfig, rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(eye, target) of each view on the ring, jittered."""
+    """(eye, target) of each view, jittered."""
     out = []
-    for v in range(cfg.n_views):
-        az = np.deg2rad(360.0 * v / cfg.n_views + rng.uniform(-cfg.jitter_deg, cfg.jitter_deg))
-        eye = np.array([cfg.camera_radius * np.cos(az), cfg.camera_radius * np.sin(az), cfg.camera_height])
+    c = np.asarray(cfg.target, float)
+    for az_deg, radius, height in cfg.views:
+        az = np.deg2rad(az_deg + rng.uniform(-cfg.jitter_deg, cfg.jitter_deg))
+        eye = np.array([c[0] + radius * np.cos(az), c[1] + radius * np.sin(az), height])
         eye += rng.uniform(-cfg.jitter_m, cfg.jitter_m, 3)
-        target = np.array([0.0, 0.0, cfg.target_z]) + rng.uniform(-cfg.jitter_m, cfg.jitter_m, 3) * [1, 1, 0.3]
+        target = c + rng.uniform(-cfg.jitter_m, cfg.jitter_m, 3) * [1, 1, 0.3]
         out.append((eye, target))
     return out
 
@@ -206,6 +219,26 @@ def push_line(cfg: PushingConfig, rng: np.random.Generator, objects) -> tuple[np
     return start, end
 
 
+def _push_frames(wc, start: np.ndarray, end: np.ndarray, cfg: PushingConfig):
+    """Move the end effector along start -> end, yielding the object states at each of n_frames.
+
+    The arm is put at ``start`` (fingers down, closed), then follows the line by IK, with
+    ``steps_per_frame`` physics steps between frames (240 Hz / 24 = 10 frames per second).
+    """
+    robot = wc.robot
+    down = np.array([1.0, 0.0, 0.0, 0.0])  # grasp frame z pointing down (x, y, z, w)
+    q0 = robot.ik(start, down)
+    robot.reset(q0, width=0.0)
+    wc.step(cfg.settle_steps)
+    for t in range(cfg.n_frames):
+        if t > 0:
+            a = t / (cfg.n_frames - 1)
+            target = (1 - a) * start + a * end
+            robot.set_arm(robot.ik(target, down, rest=robot.arm_q()))
+            wc.step(cfg.steps_per_frame)
+        yield wc.objects()
+
+
 def make_pushing(wc, seed: int, cfg: PushingConfig, object_set: str, extra_cams: list | None = None) -> dict:
     rng = np.random.default_rng([seed, 2])
     objects = wc.reset(seed=seed, n_objects=_n_objects(rng, cfg.min_objects, cfg.max_objects), object_set=object_set)
@@ -223,9 +256,7 @@ def make_pushing(wc, seed: int, cfg: PushingConfig, object_set: str, extra_cams:
             p[by_name[s.name]] = _pose7(s.pose)
         poses.append(p)
 
-    from sim_bridge.core import motions
-
-    for states in motions.push_line(wc, start, end, n_frames=cfg.n_frames):
+    for states in _push_frames(wc, start, end, cfg):
         record(states)
     if len(frames) != cfg.n_frames:
         raise DatasetError(f"video {seed}: the push gave {len(frames)} frames, not {cfg.n_frames}")
@@ -244,7 +275,8 @@ def make_pushing(wc, seed: int, cfg: PushingConfig, object_set: str, extra_cams:
 
 def make_video3d(wc, seed: int, cfg: Video3DConfig, object_set: str) -> dict:
     rng = np.random.default_rng([seed, 3])
-    ring = TabletopConfig(n_views=max(cfg.n_views, 1), camera_radius=cfg.camera_radius, camera_height=cfg.camera_height)
+    ring = TabletopConfig()
+    ring = replace(ring, views=ring.views[: max(1, min(cfg.n_views, len(ring.views)))])
     extra = [_camera(cfg.pushing.camera_model, cfg.pushing.resolution, e, t) for e, t in ring_views(ring, rng)[1:]]
     return make_pushing(wc, seed, cfg.pushing, object_set, extra_cams=extra if cfg.n_views > 1 else None)
 

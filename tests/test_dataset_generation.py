@@ -1,0 +1,104 @@
+"""Dataset generation with the real simulator (tiny sizes), the on-disk format and the loader."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from workcell.datasets import KEYS, SEED_BASES, load_split, read_meta
+from workcell.datasets.generate import GenerateRequest, generate
+from workcell.datasets.loader import frame_from_sample, objects_from_sample
+from workcell.errors import DatasetError
+
+pytest.importorskip("sim_bridge.core")
+
+SMALL = {"resolution": 48, "n_points": 64}
+
+
+def _check_keys(sample: dict, kind: str) -> None:
+    assert set(KEYS[kind]) <= set(sample), set(KEYS[kind]) - set(sample)
+
+
+@pytest.fixture(scope="module")
+def tabletop(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tabletop")
+    entry = generate(GenerateRequest("tabletop", out, "test", 2, workers=1, overrides=SMALL, progress=False))
+    return out, entry
+
+
+def test_tabletop_format(tabletop):
+    out, entry = tabletop
+    assert entry["complete"] and (out / "test" / "DONE").is_file()
+    ds = load_split(out, "test", require_done=True)
+    assert len(ds) == 2 and ds.seeds == [SEED_BASES["test"], SEED_BASES["test"] + 1]
+    s = ds[0]
+    _check_keys(s, "tabletop")
+    V, n = 4, len(s["names"])
+    assert 2 <= n <= 4
+    assert s["rgb"].shape == (V, 48, 48, 3) and s["rgb"].dtype == np.uint8
+    assert s["depth"].shape == (V, 48, 48) and s["depth"].dtype == np.float32 and np.all(np.isfinite(s["depth"]))
+    assert s["mask"].dtype == np.uint16 and set(np.unique(s["mask"])) <= {0, *s["mask_ids"].tolist()}
+    assert s["K"].shape == (V, 3, 3) and s["T_world_camera"].shape == (V, 4, 4)
+    assert s["poses"].shape == (n, 7) and s["sizes"].shape == (n, 3) and s["gt_points"].shape == (n, 64, 3)
+    # ground-truth surface points lie inside their object's box
+    from workcell.metrics import Box3D
+
+    for o, pts in zip(objects_from_sample(s), s["gt_points"]):
+        assert Box3D.from_pose(o.pose, o.size).contains(pts.astype(float), tol=2e-3).mean() > 0.99
+    f = frame_from_sample(s, view=2)
+    assert f.camera.width == 48 and np.allclose(f.T_world_camera, s["T_world_camera"][2])
+    meta = read_meta(out)
+    assert meta["kind"] == "tabletop" and meta["generator"]["resolution"] == 48 and "apple" in meta["catalogue"]
+
+
+def test_resume_skips_existing_and_refuses_other_config(tabletop):
+    out, _ = tabletop
+    before = {p: p.stat().st_mtime_ns for p in (out / "test").glob("*.npz")}
+    entry = generate(GenerateRequest("tabletop", out, "test", 2, workers=1, overrides=SMALL, progress=False))
+    assert entry["runs"][-1]["generated"] == 2  # the last run is still the first one: nothing new was made
+    assert len(entry["runs"]) == 1
+    assert {p: p.stat().st_mtime_ns for p in (out / "test").glob("*.npz")} == before
+    with pytest.raises(DatasetError):
+        generate(GenerateRequest("tabletop", out, "test", 2, workers=1, overrides={"resolution": 32}, progress=False))
+
+
+def test_same_seed_same_scene(tabletop, tmp_path):
+    out, _ = tabletop
+    generate(GenerateRequest("tabletop", tmp_path, "test", 1, workers=1, overrides=SMALL, progress=False))
+    a, b = load_split(out, "test")[0], load_split(tmp_path, "test")[0]
+    for k in ("rgb", "depth", "mask", "poses", "gt_points"):
+        assert np.array_equal(a[k], b[k]), k
+
+
+def test_pushing_two_workers_and_heldout(tmp_path):
+    over = {"resolution": 32, "n_frames": 4}
+    generate(GenerateRequest("pushing", tmp_path / "p", "train", 2, workers=2, overrides=over, progress=False))
+    ds = load_split(tmp_path / "p", "train", require_done=True)
+    assert ds.seeds == [0, 1]
+    s = ds[1]
+    _check_keys(s, "pushing")
+    n = len(s["names"])
+    assert 1 <= n <= 3
+    assert s["rgb"].shape == (4, 32, 32, 3) and s["mask"].shape == (4, 32, 32) and s["poses"].shape == (4, n, 7)
+    assert s["K"].shape == (3, 3) and s["robot_mask"].any()
+    # held-out objects, held-out seeds
+    generate(
+        GenerateRequest("pushing", tmp_path / "h", "test", 1, workers=1, heldout=True, overrides=over, progress=False)
+    )
+    h = load_split(tmp_path / "h", "test")
+    meta = json.loads((tmp_path / "h" / "meta.json").read_text())
+    assert h.seeds == [SEED_BASES["heldout"]] and meta["object_set"] == "heldout"
+    assert set(h[0]["class_ids"]) <= set(meta["catalogue"]) and "duck" in meta["catalogue"]
+
+
+def test_bad_requests_and_paths(tmp_path):
+    with pytest.raises(DatasetError):
+        load_split(tmp_path, "train")  # no meta.json
+    with pytest.raises(DatasetError):
+        generate(GenerateRequest("nope", tmp_path, "train", 1, progress=False))
+    with pytest.raises(DatasetError):
+        generate(GenerateRequest("tabletop", tmp_path, "train", 1, seed_offset=999_999 + 1, progress=False))
+    with pytest.raises(DatasetError):
+        generate(GenerateRequest("tabletop", tmp_path, "train", 1, heldout=True, progress=False))
