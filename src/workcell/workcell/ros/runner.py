@@ -43,11 +43,12 @@ def spin_node(make_node: Callable[[], object], argv: list[str] | None = None, ex
         print(f"[{name}] error: {exc}", file=sys.stderr)
         code = 1
     finally:
-        if node is not None:
+        # a second Ctrl-C (or a late KeyboardInterrupt of the first) may arrive while we clean up
+        for step in (lambda: node is not None and node.destroy_node(), rclpy.try_shutdown):  # type: ignore[attr-defined]
             try:
-                node.destroy_node()  # type: ignore[attr-defined]
+                step()
+            except (KeyboardInterrupt, ExternalShutdownException):
+                pass
             except Exception:  # noqa: BLE001 - best effort during shutdown
                 pass
-        if rclpy.ok():
-            rclpy.try_shutdown()
     return code
