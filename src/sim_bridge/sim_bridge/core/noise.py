@@ -1,0 +1,135 @@
+"""RealSense-like sensor noise for the simulated RGB-D camera.
+
+Depth (applied to the clean optical-frame Z image, in this order):
+1. missing returns at grazing angles: a pixel whose surface normal makes an angle
+   theta with the viewing ray is dropped with probability clip((theta - grazing_start) /
+   (grazing_end - grazing_start), 0, 1);
+2. missing returns at depth edges: a pixel next to a depth jump larger than edge_jump is
+   dropped with probability edge_drop (stereo matching fails at occlusion boundaries);
+3. random speckle dropouts with probability dropout;
+4. axial noise: Gaussian with sigma(z) = axial_a + axial_b * z^2 (metres), the quadratic
+   growth of stereo depth error with distance;
+5. returns outside [depth_min, depth_max] are 0;
+6. quantisation to ``quantum`` (1 mm: the 16UC1 unit).
+Colour: a per-frame gain N(1, gain_sigma) and per-pixel Gaussian noise with sigma
+``color_sigma`` (in 0-255 units), clipped and rounded to uint8.
+
+Every random number comes from the numpy Generator passed in, so the same seed gives
+bit-identical images.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from workcell.errors import ConfigError
+
+
+@dataclass
+class NoiseConfig:
+    """Parameters of the sensor noise model (see the module docstring). Units: metres, radians."""
+
+    axial_a: float = 0.0008
+    axial_b: float = 0.0018
+    grazing_start: float = np.deg2rad(72.0)
+    grazing_end: float = np.deg2rad(86.0)
+    edge_jump: float = 0.02
+    edge_drop: float = 0.5
+    dropout: float = 0.002
+    quantum: float = 0.001
+    color_sigma: float = 2.0
+    gain_sigma: float = 0.02
+
+    def validate(self) -> None:
+        for name in ("axial_a", "axial_b", "edge_jump", "quantum", "color_sigma", "gain_sigma"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"noise.{name} must be >= 0")
+        for name in ("edge_drop", "dropout"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"noise.{name} must be in [0, 1]")
+        if not 0 < self.grazing_start < self.grazing_end <= np.pi / 2:
+            raise ConfigError("noise: need 0 < grazing_start < grazing_end <= pi/2")
+
+
+def _cos_incidence(z: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    """|cos| of the angle between the surface normal (from central differences of the
+    deprojected points) and the viewing ray, per pixel; 1 at the image border."""
+    H, W = z.shape
+    u = ((np.arange(W, dtype=np.float32) - cx) / fx)[None, :]
+    v = ((np.arange(H, dtype=np.float32) - cy) / fy)[:, None]
+    X = z * u
+    Y = z * v
+    c = np.ones((H, W), np.float32)
+    # central differences on the interior
+    ax = X[1:-1, 2:] - X[1:-1, :-2]
+    ay = Y[1:-1, 2:] - Y[1:-1, :-2]
+    az = z[1:-1, 2:] - z[1:-1, :-2]
+    bx = X[2:, 1:-1] - X[:-2, 1:-1]
+    by = Y[2:, 1:-1] - Y[:-2, 1:-1]
+    bz = z[2:, 1:-1] - z[:-2, 1:-1]
+    nx = ay * bz - az * by
+    ny = az * bx - ax * bz
+    nz = ax * by - ay * bx
+    px, py, pz = X[1:-1, 1:-1], Y[1:-1, 1:-1], z[1:-1, 1:-1]
+    num = np.abs(nx * px + ny * py + nz * pz)
+    den = np.sqrt((nx * nx + ny * ny + nz * nz) * (px * px + py * py + pz * pz))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inner = num / den
+    inner[~(den > 0)] = 1.0
+    c[1:-1, 1:-1] = inner
+    return c
+
+
+def apply_depth_noise(depth: np.ndarray, K: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator,
+                      depth_min: float, depth_max: float) -> np.ndarray:
+    """Noisy float32 depth (metres, 0 = no return) from a clean optical-Z image."""
+    z = depth.astype(np.float32)
+    valid = z > 0
+    fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
+    cos_t = _cos_incidence(z, fx, fy, cx, cy)
+    p_drop = np.zeros(z.shape, np.float32)
+    steep = cos_t < np.cos(cfg.grazing_start)  # arccos only where it matters
+    theta = np.arccos(np.clip(cos_t[steep], 0.0, 1.0))
+    p_drop[steep] = np.clip((theta - cfg.grazing_start) / (cfg.grazing_end - cfg.grazing_start), 0.0, 1.0)
+    # depth edges: jump to any 4-neighbour larger than edge_jump
+    jump = np.zeros(z.shape, dtype=bool)
+    dx = np.abs(np.diff(z, axis=1)) > cfg.edge_jump
+    dy = np.abs(np.diff(z, axis=0)) > cfg.edge_jump
+    jump[:, 1:] |= dx
+    jump[:, :-1] |= dx
+    jump[1:, :] |= dy
+    jump[:-1, :] |= dy
+    p_drop[jump] = np.maximum(p_drop[jump], cfg.edge_drop)
+    np.maximum(p_drop, cfg.dropout, out=p_drop)
+    u = rng.random(z.shape, dtype=np.float32)
+    keep = valid & (u >= p_drop)
+    sigma = np.float32(cfg.axial_a) + np.float32(cfg.axial_b) * z * z
+    out = rng.standard_normal(z.shape, dtype=np.float32)
+    out *= sigma
+    out += z
+    keep &= (out >= depth_min) & (out <= depth_max)
+    if cfg.quantum > 0:
+        q = np.float32(cfg.quantum)
+        out = np.rint(out / q) * q
+    out[~keep] = 0.0
+    return out.astype(np.float32, copy=False)
+
+
+def clean_depth(depth: np.ndarray, depth_min: float, depth_max: float, quantum: float = 0.0) -> np.ndarray:
+    """The noise-free image: only the sensor range (and optionally quantisation) applied."""
+    z = depth.astype(np.float32)
+    if quantum > 0:
+        z = (np.round(z / quantum) * quantum).astype(np.float32)
+    return np.where((z >= depth_min) & (z <= depth_max), z, 0.0).astype(np.float32)
+
+
+def apply_color_noise(rgb: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
+    gain = np.float32(1.0 + cfg.gain_sigma * float(rng.standard_normal()))
+    noisy = rng.standard_normal(rgb.shape, dtype=np.float32)
+    noisy *= np.float32(cfg.color_sigma)
+    noisy += rgb.astype(np.float32) * gain
+    np.rint(noisy, out=noisy)
+    np.clip(noisy, 0, 255, out=noisy)
+    return noisy.astype(np.uint8)
