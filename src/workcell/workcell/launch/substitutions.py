@@ -126,8 +126,9 @@ def _apply(name: str, args: list[str], ctx: SubstitutionContext) -> str:
         need(1, 1)
         return f"{args[0]}_{_ANON_SUFFIX}"
     if name == "eval":
-        need(1, 1)
-        return _safe_eval(args[0])
+        if not args:
+            need(1, 1)
+        return _safe_eval(" ".join(args))  # upstream quotes the expression; unquoted words are joined
     if name == "not":
         need(1, 1)
         return "false" if _truthy(args[0], "$(not)") else "true"
@@ -155,6 +156,8 @@ def _find_close(text: str, start: int) -> int:
         elif text.startswith("$(", i):
             depth += 1
             i += 1
+        elif c == "(":  # plain parentheses (e.g. in $(eval (1 + 2) * 3)) nest too
+            depth += 1
         elif c == ")":
             depth -= 1
             if depth == 0:
@@ -183,6 +186,9 @@ def _split_words(body: str) -> list[str]:
             started = True
             i += 2
             continue
+        elif c == "(" and depth:
+            depth += 1
+            cur.append(c)
         elif c == ")" and depth:
             depth -= 1
             cur.append(c)
