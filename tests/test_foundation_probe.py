@@ -27,7 +27,8 @@ def test_probe_pattern_differs_per_pixel_and_frame() -> None:
     a, b = probe_image(1_000_000_000), probe_image(1_001_000_000)  # 1 ms apart
     assert a.shape == (480, 640, 3) and a.dtype == np.uint8
     assert not np.array_equal(a, b)
-    assert len({row.tobytes() for row in a}) == 480  # every row differs: a row shift shows
+    assert len({row.tobytes() for row in a}) == 480  # no two rows equal: a row shift shows
+    assert len({a[:, u].tobytes() for u in range(640)}) == 640  # nor two columns
 
 
 def test_listener_check_catches_a_changed_byte_and_a_wrong_stamp() -> None:

@@ -3,9 +3,10 @@
 Both the talker and the listener compute a frame from its stamp alone, so the listener can
 check every received byte against what must have been sent:
 
-- image: (H, W, 3) uint8 with r = (u + o) % 256, g = (v + 2 o) % 256, b = (u * v + o) % 256,
-  where o = (stamp in ms) % 256: every pixel, row and frame differs, so a shifted row, a
-  truncated buffer or a frame mix-up shows;
+- image: (H, W, 3) uint8 with r = (u + 71 (u // 256) + o) % 256,
+  g = (v + 131 (v // 256) + 2 o) % 256, b = (u v + o) % 256, where o = (stamp in ms) % 256:
+  no two rows and no two columns are equal and consecutive frames differ, so a shifted row,
+  a truncated buffer or a frame mix-up shows;
 - objects: ``n`` boxes whose poses, sizes, ids, class ids and scores follow from the stamp.
 """
 
@@ -26,8 +27,8 @@ def probe_image(stamp_ns: int, width: int = 640, height: int = 480) -> np.ndarra
     o = stamp_offset(stamp_ns)
     v, u = np.mgrid[0:height, 0:width].astype(np.int64)
     img = np.empty((height, width, 3), np.uint8)
-    img[..., 0] = (u + o) % 256
-    img[..., 1] = (v + 2 * o) % 256
+    img[..., 0] = (u + 71 * (u // 256) + o) % 256
+    img[..., 1] = (v + 131 * (v // 256) + 2 * o) % 256
     img[..., 2] = (u * v + o) % 256
     return img
 
