@@ -1,0 +1,261 @@
+"""Offline replay: run a perception pipeline over a bag's frames, in-process, without DDS.
+
+Reads colour, aligned depth and colour camera_info (realsense-ros topic names from
+workcell.constants, so bags from a real RealSense work too) and TF (``world`` ->
+camera optical frame composed from /tf_static and /tf), pairs colour and depth by
+header stamp, builds RGBDFrames, runs ``workcell.pipelines.make_pipeline(name)`` and
+writes a new bag: every original message (bytes and log times unchanged) plus the
+perception outputs of the contract, under the pipeline's namespace (/apex for apex,
+/perception otherwise), stamped with the input stamps and logged at the input frame's
+log time:
+
+- ``<ns>/instance_mask`` (Image 16UC1, header copied from the colour image),
+- ``/perception/objects`` (Detection3DArray; world frame) or ``/apex/detections``
+  (Detection2DArray), ``<ns>/latents`` (ObjectLatents), ``<ns>/markers`` (MarkerArray),
+  ``<ns>/label_info`` (LabelInfo, transient local), object frames ``object_<id>`` on /tf.
+
+Messages already in the input on the output topics (other than /tf) are not copied: the
+replay replaces them. Deterministic: numpy, random (and torch where loaded) are seeded
+and the pipeline is reset first, so the same bag and seed give byte-identical messages.
+rclpy is used only for (de)serialisation; nothing is published.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import shutil
+import sys
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from workcell.bags.canonical import CdrCanonicaliser
+from workcell.bags.msgdefs import MessageDefinition
+from workcell.bags.qos_yaml import latched_qos_dict, make_qos, sensor_qos_dict
+from workcell.bags.reader import BagReader
+from workcell.bags.writer import BagWriter, BagWriterConfig, TopicInfo
+from workcell.constants import (
+    FRAME_WORLD,
+    NS_APEX,
+    NS_PERCEPTION,
+    REL_INSTANCE_MASK,
+    REL_LABEL_INFO,
+    REL_LATENTS,
+    REL_MARKERS,
+    TOPIC_APEX_DETECTIONS,
+    TOPIC_COLOR_IMAGE,
+    TOPIC_COLOR_INFO,
+    TOPIC_DEPTH_IMAGE,
+    TOPIC_PERCEPTION_OBJECTS,
+    TOPIC_TF,
+    TOPIC_TF_STATIC,
+    ns_topic,
+)
+from workcell.errors import BagError, InputError
+
+NAMESPACES = {"apex": NS_APEX}  # every other pipeline publishes under /perception
+
+
+@dataclass
+class ReplayConfig:
+    """What to replay and through which pipeline."""
+
+    pipeline: str
+    """Registered pipeline name (workcell.pipelines.PIPELINES)."""
+    output: str
+    """Output bag directory (must not exist unless ``overwrite``)."""
+    seed: int = 0
+    """Seed of numpy, random and torch."""
+    pipeline_options: dict[str, Any] = field(default_factory=dict)
+    color_topic: str = TOPIC_COLOR_IMAGE
+    depth_topic: str = TOPIC_DEPTH_IMAGE
+    info_topic: str = TOPIC_COLOR_INFO
+    world_frame: str = FRAME_WORLD
+    namespace: str = ""
+    """Output namespace; default /apex for apex, /perception otherwise."""
+    max_stamp_skew_ns: int = 0
+    """Colour and depth must carry the same stamp (the contract); raise for other bags."""
+    tf_tolerance_ns: int = 100_000_000
+    """Nearest /tf transform within this of the frame's stamp."""
+    max_frames: int = 0
+    """Stop after this many frames (0: all)."""
+    overwrite: bool = False
+    progress: bool = True
+
+
+@dataclass
+class ReplayReport:
+    """What a replay did."""
+
+    frames: int = 0
+    skipped: Counter = field(default_factory=Counter)
+    """Reason -> frames that could not be processed."""
+    notes: Counter = field(default_factory=Counter)
+    """Things worth knowing that did not stop a frame."""
+    outputs: dict[str, int] = field(default_factory=dict)
+    copied: int = 0
+
+    def summary(self) -> str:
+        skipped = ", ".join(f"{n} {why}" for why, n in self.skipped.items()) or "none"
+        outs = ", ".join(f"{t}: {n}" for t, n in sorted(self.outputs.items()))
+        notes = "".join(f"; {n} {why}" for why, n in self.notes.items())
+        return f"{self.frames} frames processed (skipped: {skipped}); copied {self.copied} messages; wrote {outs}{notes}"
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % (2**32))
+    if "torch" in sys.modules:
+        import torch
+
+        torch.manual_seed(seed)
+
+
+def output_topics(ns: str, apex: bool) -> dict[str, tuple[str, dict]]:
+    """Output topic -> (type, QoS profile dict) for a namespace."""
+    det = (TOPIC_APEX_DETECTIONS, "vision_msgs/msg/Detection2DArray") if apex else (
+        TOPIC_PERCEPTION_OBJECTS, "vision_msgs/msg/Detection3DArray")
+    if ns not in (NS_APEX, NS_PERCEPTION):
+        det = (ns_topic(ns, "detections" if apex else "objects"), det[1])
+    return {
+        ns_topic(ns, REL_INSTANCE_MASK): ("sensor_msgs/msg/Image", sensor_qos_dict()),
+        det[0]: (det[1], sensor_qos_dict()),
+        ns_topic(ns, REL_LATENTS): ("workcell_msgs/msg/ObjectLatents", sensor_qos_dict()),
+        ns_topic(ns, REL_MARKERS): ("visualization_msgs/msg/MarkerArray", sensor_qos_dict()),
+        ns_topic(ns, REL_LABEL_INFO): ("vision_msgs/msg/LabelInfo", latched_qos_dict()),
+        TOPIC_TF: ("tf2_msgs/msg/TFMessage", make_qos("reliable", "volatile", "keep_last", 100)),
+    }
+
+
+def replay(bag_path: str | os.PathLike[str], config: ReplayConfig) -> ReplayReport:
+    """Run ``config.pipeline`` over the bag and write ``config.output``. See the module docstring.
+
+    A colour/depth pair waits for the first camera_info (drivers often send it just
+    after the images); pairs whose partner never comes are dropped after 2 s of bag time.
+    """
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import CameraInfo, Image
+    from tf2_msgs.msg import TFMessage
+
+    from workcell.pipelines import make_pipeline
+    from workcell.ros import conversions as conv
+    from workcell.ros.tf_buffer import TfBuffer, TransformError
+
+    report = ReplayReport()
+    apex = config.pipeline == "apex"
+    ns = config.namespace or NAMESPACES.get(config.pipeline, NS_PERCEPTION)
+    outs = output_topics(ns, apex)
+    det_topic = next(t for t, (ty, _) in outs.items() if ty.startswith("vision_msgs/msg/Detection"))
+
+    with BagReader(bag_path) as bag:
+        bag.check_topics([config.color_topic, config.depth_topic, config.info_topic])
+        seed_everything(config.seed)
+        pipeline = make_pipeline(config.pipeline, **config.pipeline_options)
+        seed_everything(config.seed)  # again: building the pipeline may have drawn numbers
+        pipeline.reset()
+        wcfg = BagWriterConfig(overwrite=config.overwrite, chunk_size=4 * 1024 * 1024, flush_interval_s=1e9)
+        tf = TfBuffer(cache_s=30.0)
+        colour: dict[int, tuple[Any, int]] = {}  # stamp -> (Image, log time)
+        depth: dict[int, tuple[Any, int]] = {}
+        info_msg = None
+        with BagWriter(config.output, wcfg) as out:
+            for t in bag.topics.values():
+                if t.name in outs and t.name != TOPIC_TF:
+                    continue
+                out.add_topic(
+                    TopicInfo(
+                        t.name, t.type, t.offered_qos_profiles, t.serialization_format, t.type_description_hash,
+                        MessageDefinition(t.type, t.schema_encoding, t.schema_text) if t.schema_text else None,
+                    )
+                )
+            for name, (type_name, qos) in outs.items():
+                out.add_topic(TopicInfo(name, type_name, [qos]))
+            report.outputs = dict.fromkeys(outs, 0)
+
+            canon = CdrCanonicaliser()
+
+            def emit(topic: str, msg: Any, log_ns: int) -> None:
+                # zero the CDR padding: rclpy leaves it uninitialised (see canonical.py)
+                out.write(topic, canon.canonical(serialize_message(msg), outs[topic][0]), log_ns)
+                report.outputs[topic] += 1
+
+            def process(stamp: int) -> None:
+                (c_msg, c_log), (d_msg, d_log) = colour.pop(stamp), depth.pop(stamp)
+                log_ns = max(c_log, d_log)
+                try:
+                    T = tf.lookup(config.world_frame, c_msg.header.frame_id, stamp, config.tf_tolerance_ns)
+                except TransformError:
+                    T = None
+                    report.notes["frames without a world transform (outputs in the camera frame)"] += 1
+                try:
+                    frame = conv.rgbd_from_msgs(c_msg, d_msg, info_msg, T, config.max_stamp_skew_ns)
+                    scene = pipeline.process(frame)
+                except InputError as exc:
+                    report.skipped[f"rejected input ({exc})"] += 1
+                    return
+                parent = config.world_frame if T is not None else c_msg.header.frame_id
+                mask = conv.mask_to_image(scene.instance_mask, stamp, c_msg.header.frame_id)
+                mask.header = c_msg.header
+                emit(ns_topic(ns, REL_INSTANCE_MASK), mask, log_ns)
+                if apex:
+                    emit(det_topic, conv.scene_to_detection2d_array(scene, c_msg.header.frame_id, stamp), log_ns)
+                else:
+                    emit(det_topic, conv.scene_to_detection3d_array(scene, parent, stamp), log_ns)
+                emit(ns_topic(ns, REL_LATENTS), conv.scene_to_latents(scene, stamp, parent), log_ns)
+                emit(ns_topic(ns, REL_MARKERS), conv.scene_to_markers(scene, parent, stamp), log_ns)
+                emit(
+                    ns_topic(ns, REL_LABEL_INFO),
+                    conv.label_info({o.mask_id: o.id for o in scene.objects}, stamp, c_msg.header.frame_id),
+                    log_ns,
+                )
+                tfm = conv.scene_to_tf(scene, parent, stamp)
+                if tfm.transforms:
+                    emit(TOPIC_TF, tfm, log_ns)
+                report.frames += 1
+
+            iterator = bag.messages()
+            if config.progress:
+                from tqdm import tqdm
+
+                iterator = tqdm(iterator, total=bag.message_count, unit="msg", desc="replay", disable=None)
+            for m in iterator:
+                if m.topic in outs and m.topic != TOPIC_TF:
+                    continue  # replaced by this replay's outputs
+                out.write(m.topic, m.data, m.log_time_ns, m.publish_time_ns)
+                report.copied += 1
+                if config.max_frames and report.frames >= config.max_frames:
+                    continue
+                try:
+                    if m.topic in (TOPIC_TF, TOPIC_TF_STATIC):
+                        try:
+                            tf.add_message(deserialize_message(m.data, TFMessage), static=m.topic == TOPIC_TF_STATIC)
+                        except TransformError:
+                            report.notes["TF messages with invalid transforms (those ignored)"] += 1
+                    elif m.topic == config.info_topic:
+                        info_msg = deserialize_message(m.data, CameraInfo)
+                        for stamp in sorted(set(colour) & set(depth)):  # pairs that waited for it
+                            process(stamp)
+                    elif m.topic in (config.color_topic, config.depth_topic):
+                        img = deserialize_message(m.data, Image)
+                        stamp = conv.stamp_to_ns(img.header.stamp)
+                        (colour if m.topic == config.color_topic else depth)[stamp] = (img, m.log_time_ns)
+                        if stamp in colour and stamp in depth and info_msg is not None:
+                            process(stamp)
+                except Exception as exc:  # noqa: BLE001 - a corrupt message must not end the replay
+                    if isinstance(exc, (BagError, KeyboardInterrupt)):
+                        raise
+                    report.skipped[f"undecodable {m.topic} message"] += 1
+                # frames whose partner never came are dropped once they are 2 s old
+                for pending in (colour, depth):
+                    stale = [s for s, (_, lt) in pending.items() if m.log_time_ns - lt > 2_000_000_000]
+                    for s in stale:
+                        del pending[s]
+                        report.skipped["colour/depth without a partner of the same stamp"] += 1
+    if report.frames == 0:
+        why = "; ".join(f"{n} {k}" for k, n in report.skipped.items()) or "no colour/depth pairs"
+        shutil.rmtree(config.output, ignore_errors=True)
+        raise BagError(f"{bag_path}: no frame could be processed ({why})")
+    return report
