@@ -34,6 +34,7 @@ PIPELINES: dict[str, str] = {
     "dreamup3d": "dreamup3d_perception.pipeline:make_dreamup3d",
     "obpose": "dreamup3d_perception.pipeline:make_obpose",
     "apex": "apex_tracker.pipeline:make_apex",
+    "depth_threshold": "workcell.testing_pipelines:make_depth_threshold",  # deterministic test fixture
 }
 
 
