@@ -8,7 +8,19 @@ set -uo pipefail
 cd "$(dirname "$0")/.."
 VENV=.venv
 export AMENT_PREFIX_PATH="$(pwd)/$VENV"
-export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( ( $$ % 200 ) + 10 ))}
+# A ROS_DOMAIN_ID no other run of this script on the machine holds: try ids from a
+# pid-derived start and keep an flock on /tmp/workcell-ros-domain-<id>.lock for the
+# whole run (released when this shell exits). Fast DDS allows ids 0..232; we use 10..229.
+if [ -z "${ROS_DOMAIN_ID:-}" ]; then
+  start=$(( $$ % 220 ))
+  for i in $(seq 0 219); do
+    id=$(( ( start + i ) % 220 + 10 ))
+    exec {domain_fd}>"/tmp/workcell-ros-domain-$id.lock" 2>/dev/null || continue
+    if flock -n "$domain_fd"; then export ROS_DOMAIN_ID=$id; break; fi
+    exec {domain_fd}>&-
+  done
+  export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( ( $$ % 200 ) + 10 ))}
+fi
 export ROS_PYTHON_CHECK_FIELDS=1
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$(pwd)/src/workcell/workcell/data/fastdds_shm.xml}

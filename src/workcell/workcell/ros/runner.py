@@ -39,7 +39,7 @@ def spin_node(make_node: Callable[[], object], argv: list[str] | None = None, ex
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     except WorkcellError as exc:
-        name = getattr(node, "get_name", lambda: "node")() if node is not None else "node"
+        name = node.get_name() if node is not None else _node_name_from_args(sys.argv if argv is None else argv)  # type: ignore[attr-defined]
         print(f"[{name}] error: {exc}", file=sys.stderr)
         code = 1
     finally:
@@ -52,3 +52,13 @@ def spin_node(make_node: Callable[[], object], argv: list[str] | None = None, ex
             except Exception:  # noqa: BLE001 - best effort during shutdown
                 pass
     return code
+
+
+def _node_name_from_args(argv: list[str]) -> str:
+    """The node name for messages before the node exists: ``-r __node:=x`` or the program name."""
+    for a in argv:
+        if a.startswith("__node:=") or a.startswith("__name:="):
+            return a.split(":=", 1)[1]
+    import os
+
+    return os.path.basename(argv[0]) if argv else "node"
