@@ -3,12 +3,10 @@
 #   workcell launch ros_ws/launch/probe.launch.yaml result_path:=/tmp/probe.json
 #   ros2 launch ros_ws/launch/probe.launch.yaml          (on a ROS 2 Jazzy machine)
 # Parameter files are found relative to this file: $(dirname)/../config/.
-# (The default of result_path is the YAML empty string '': parameter values are read as
-# YAML, and a bare empty value would be null, not a string.)
 launch:
 - arg:
     name: result_path
-    default: "''"
+    default: ""
     description: "where the listener writes its JSON summary (empty = nowhere)"
 - arg:
     name: rate_hz
