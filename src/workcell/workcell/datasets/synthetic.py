@@ -139,3 +139,96 @@ def random_boxes(rng: np.random.Generator, n: int) -> list[SynthBox]:
             colour = tuple(int(c) for c in rng.integers(30, 230, 3))
             out.append(SynthBox(xy, float(rng.uniform(-np.pi, np.pi)), size, colour))
     return out
+
+
+def video_sample(
+    boxes: list[SynthBox], velocity_xy: np.ndarray, seed: int = 0, res: int = 64, n_frames: int = 6
+) -> dict:
+    """A pushing-format video: the boxes slide by ``velocity_xy`` (n, 2) metres per frame, front camera."""
+    T = look_at((0.6, 0.0, 0.5), (0.0, 0.0, 0.03))
+    K = intrinsics(res)
+    frames, poses = [], []
+    for t in range(n_frames):
+        moved = [
+            SynthBox((b.xy[0] + t * v[0], b.xy[1] + t * v[1]), b.yaw, b.size, b.colour)
+            for b, v in zip(boxes, velocity_xy)
+        ]
+        frames.append(render(moved, T, K, res))
+        poses.append([np.concatenate([b.center(), matrix_to_quaternion(b.R())]) for b in moved])
+    n = len(boxes)
+    return {
+        "rgb": np.stack([f[0] for f in frames]),
+        "depth": np.stack([f[1] for f in frames]),
+        "mask": np.stack([f[2] for f in frames]),
+        "robot_mask": np.zeros((n_frames, res, res), bool),
+        "K": K,
+        "T_world_camera": T,
+        "names": np.array([f"box_{i}" for i in range(n)]),
+        "class_ids": np.array([f"box_{i}" for i in range(n)]),
+        "mask_ids": np.arange(1, n + 1, dtype=np.int32),
+        "poses": np.array(poses).reshape(n_frames, n, 7),
+        "sizes": np.array([b.size for b in boxes], float).reshape(-1, 3),
+        "symmetry": np.array([b.symmetry for b in boxes]),
+        "push_start": np.zeros(3),
+        "push_end": np.zeros(3),
+        "seed": np.int64(seed),
+    }
+
+
+def write_synthetic_dataset(
+    root, kind: str = "tabletop", n: int = 4, split: str = "test", res: int = 64, seed: int = 0
+) -> None:
+    """A small complete dataset directory of analytic scenes (tabletop, pairs or pushing), for tests."""
+    from pathlib import Path
+
+    from workcell.datasets.format import (
+        DONE_MARKER,
+        FORMAT_VERSION,
+        META_FILE,
+        SEED_BASES,
+        scene_path,
+        write_json_atomic,
+        write_npz_atomic,
+    )
+
+    root = Path(root)
+    rng = np.random.default_rng(seed)
+    write_json_atomic(
+        root / META_FILE,
+        {
+            "kind": kind,
+            "format_version": FORMAT_VERSION,
+            "object_set": "synthetic",
+            "generator": {"synthetic": True},
+            "catalogue": [],
+            "seed_ranges": {},
+            "splits": {split: {"first_seed": SEED_BASES[split], "count": n}},
+        },
+    )
+    for i in range(n):
+        s = SEED_BASES[split] + i
+        boxes = random_boxes(rng, int(rng.integers(2, 4)))
+        if kind == "tabletop":
+            sample = scene_sample(boxes, seed=s, res=res, n_views=2, n_points=256)
+        elif kind == "pairs":
+            a = scene_sample(boxes, seed=s, res=res, n_views=1, n_points=64)
+            order = rng.permutation(len(boxes))
+            moved = [
+                SynthBox(tuple(-np.array(boxes[k].xy)), boxes[k].yaw + 0.5, boxes[k].size, boxes[k].colour)
+                for k in range(len(boxes))
+            ]
+            b = scene_sample([moved[k] for k in order], seed=s, res=res, n_views=1, n_points=64)
+            b["names"], b["class_ids"] = a["names"][order], a["class_ids"][order]
+            sample = {
+                **{f"a_{k}": v for k, v in a.items() if k != "seed"},
+                **{f"b_{k}": v for k, v in b.items() if k != "seed"},
+                "seed": np.int64(s),
+            }
+        elif kind == "pushing":
+            vel = np.zeros((len(boxes), 2))
+            vel[0] = rng.uniform(-0.01, 0.01, 2)
+            sample = video_sample(boxes, vel, seed=s, res=res)
+        else:
+            raise ValueError(f"no synthetic {kind}")
+        write_npz_atomic(scene_path(root, split, kind, s), sample)
+    (root / split / DONE_MARKER).write_text(f"{n}\n")

@@ -1,0 +1,162 @@
+"""`workcell evaluate` end to end on small analytic datasets (no simulator): files, values, errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from workcell.cli.main import main
+from workcell.datasets import load_split
+from workcell.datasets.synthetic import write_synthetic_dataset
+from workcell.evaluation import thesis
+from workcell.evaluation.dataset_eval import EvalOptions, evaluate_pairs, evaluate_tabletop, evaluate_video
+from workcell.records import ObjectEstimate, SceneEstimate
+
+
+class Oracle:
+    """Returns the ground truth it is given: every metric must come out perfect."""
+
+    name = "oracle"
+
+    def __init__(self, sample_for):
+        self.sample_for = sample_for  # stamp -> (mask, objects, points)
+        self.reset_calls = 0
+
+    def reset(self):
+        self.reset_calls += 1
+
+    def process(self, frame):
+        mask, objects, points = self.sample_for(frame)
+        est = [
+            ObjectEstimate(
+                id=o.name, mask_id=o.mask_id, score=1.0, pose=o.pose, size=o.size, latent=np.eye(8)[k], points=points[k]
+            )
+            for k, o in enumerate(objects)
+        ]
+        return SceneEstimate(frame.stamp_ns, mask.astype(np.uint16), est)
+
+
+@pytest.fixture(scope="module")
+def tabletop_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("tt")
+    write_synthetic_dataset(d, "tabletop", n=4, res=64)
+    return d
+
+
+def test_geometric_on_tabletop_writes_report(tabletop_dir, tmp_path):
+    out = tmp_path / "rep"
+    rc = main(
+        ["evaluate", str(tabletop_dir), "--pred", "geometric", "--split", "test", "-o", str(out), "--no-progress"]
+    )
+    assert rc == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["kind"] == "tabletop" and m["n_items"] == 4 and len(m["per_item"]) == 4
+    pose = m["metrics"]["pose"]
+    assert set(pose) >= {"acc@0.3", "acc@0.5", "acc@0.7", "mean_iou", "curve"}
+    assert pose["acc@0.3"] >= pose["acc@0.5"] >= pose["acc@0.7"]
+    assert pose["acc@0.3"] > 0.6  # exact depth, separated boxes: the baseline finds most of them
+    seg = m["metrics"]["segmentation"]
+    assert seg["ari_fg"]["n"] == 4 and 0.5 < seg["ari_fg"]["mean"] <= 1.0
+    assert m["metrics"]["reconstruction"]["gt_to_recon_mean_m"]["mean"] < 0.05
+    report = (out / "report.md").read_text()
+    assert "Thesis Table 6.3" in report and "**geometric (ours)**" in report and "Thesis Table 6.1" in report
+    for fig in ("examples.png", "pose_accuracy_vs_iou.png"):
+        assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _oracle_for(ds, kind):
+    by_stamp = {}
+    samples = list(ds)
+
+    def lookup(frame):
+        from workcell.datasets.loader import objects_from_sample
+
+        for s in samples:
+            if kind == "tabletop" and np.array_equal(s["depth"][0], frame.depth):
+                return s["mask"][0], objects_from_sample(s), list(s["gt_points"])
+            if kind == "pushing":
+                for t in range(s["depth"].shape[0]):
+                    if np.array_equal(s["depth"][t], frame.depth):
+                        return s["mask"][t], objects_from_sample(s, t=t), [np.zeros((1, 3))] * len(s["names"])
+            if kind == "pairs":
+                for side in ("a_", "b_"):
+                    if np.array_equal(s[side + "depth"][0], frame.depth):
+                        objs = objects_from_sample(s, prefix=side)
+                        # the latent names the object: one-hot of its class id
+                        order = sorted(s["a_class_ids"])
+                        est = [(o, np.eye(8)[order.index(o.class_id)]) for o in objs]
+                        return s[side + "mask"][0], [o for o, _ in est], [lat for _, lat in est]
+        raise AssertionError("frame not found")
+
+    return lookup, by_stamp
+
+
+def test_oracle_scores_perfectly_on_tabletop(tabletop_dir):
+    ds = load_split(tabletop_dir, "test")
+    lookup, _ = _oracle_for(ds, "tabletop")
+    oracle = Oracle(lookup)
+    r = evaluate_tabletop(ds, oracle, EvalOptions(progress=False, figures=0))
+    assert oracle.reset_calls == len(ds)
+    assert r.metrics["pose"]["acc@0.7"] == pytest.approx(1.0)
+    assert r.metrics["pose"]["mean_iou"] == pytest.approx(1.0, abs=1e-6)
+    assert r.metrics["segmentation"]["ari_fg"]["mean"] == pytest.approx(1.0)
+    assert r.metrics["segmentation"]["msc"]["mean"] == pytest.approx(1.0)
+    assert r.metrics["reconstruction"]["gt_to_recon_mean_m"]["mean"] == pytest.approx(0.0)
+
+
+def test_oracle_tracks_perfectly_and_geometric_tracks_well(tmp_path):
+    write_synthetic_dataset(tmp_path, "pushing", n=2, res=64)
+    ds = load_split(tmp_path, "test")
+    lookup, _ = _oracle_for(ds, "pushing")
+    r = evaluate_video(ds, Oracle(lookup), EvalOptions(progress=False, figures=0))
+    tr = r.metrics["tracking"]
+    assert tr["mota"] == pytest.approx(100.0) and tr["motp"] == pytest.approx(100.0) and tr["num_switches"] == 0
+    assert tr["mostly_tracked"] == pytest.approx(100.0)
+    out = tmp_path / "rep"
+    assert main(["evaluate", str(tmp_path), "--pred", "geometric", "-o", str(out), "--no-progress"]) == 0
+    m = json.loads((out / "metrics.json").read_text())["metrics"]
+    assert m["tracking"]["mota"] > 50.0 and m["tracking"]["num_switches"] == 0
+    assert "Thesis Table 4.2" in (out / "report.md").read_text() and (out / "tracking_examples.png").is_file()
+
+
+def test_matching_on_pairs(tmp_path):
+    write_synthetic_dataset(tmp_path, "pairs", n=3, res=64)
+    ds = load_split(tmp_path, "test")
+    lookup, _ = _oracle_for(ds, "pairs")
+
+    class LatentOracle(Oracle):
+        def process(self, frame):
+            mask, objects, latents = self.sample_for(frame)
+            est = [
+                ObjectEstimate(id=o.name, mask_id=o.mask_id, score=1.0, latent=lat) for o, lat in zip(objects, latents)
+            ]
+            return SceneEstimate(0, mask.astype(np.uint16), est)
+
+    r = evaluate_pairs(ds, LatentOracle(lookup), EvalOptions(progress=False))
+    assert r.metrics["matching"]["accuracy_cosine_pct"] == pytest.approx(100.0)
+    out = tmp_path / "rep"
+    assert main(["evaluate", str(tmp_path), "--pred", "geometric", "-o", str(out), "--no-progress"]) == 0
+    m = json.loads((out / "metrics.json").read_text())["metrics"]["matching"]
+    assert 0.0 <= m["accuracy_cosine_pct"] <= 100.0 and m["n_objects"] > 0
+
+
+def test_thesis_tables_are_copied_faithfully():
+    assert thesis.TABLE_6_3.rows["ObPose (obs. pclds only)"]["acc@0.5"] == (0.61, None)
+    assert thesis.TABLE_4_2.rows["APEX"]["mota"] == (50.5, 4.0)
+    assert thesis.TABLE_4_1.rows["APEX"]["ari_fg"] == (0.89, 0.02)
+    assert thesis.TABLE_6_1.rows["DreamUp3D"]["gt_to_recon_mean_m"] == (0.0075, 0.0010)
+    assert thesis.TABLE_6_2.rows["DreamUp3D (cosine distance)"]["accuracy_pct"] == (57.6, None)
+
+
+def test_bad_targets_exit_nonzero(tmp_path, capsys):
+    assert main(["evaluate", str(tmp_path), "--pred", "geometric", "-o", str(tmp_path / "r")]) == 1
+    assert "neither a dataset" in capsys.readouterr().err
+    write_synthetic_dataset(tmp_path / "d", "tabletop", n=1)
+    (tmp_path / "d" / "test" / "DONE").unlink()
+    assert main(["evaluate", str(tmp_path / "d"), "--pred", "geometric", "-o", str(tmp_path / "r")]) == 1
+    assert "incomplete" in capsys.readouterr().err
+    assert (
+        main(["evaluate", str(tmp_path / "d"), "--pred", "nope", "--allow-incomplete", "-o", str(tmp_path / "r")]) == 1
+    )
