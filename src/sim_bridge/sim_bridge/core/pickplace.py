@@ -236,8 +236,12 @@ def _find_body(wc: Workcell, pose: Pose) -> str | None:
 
 def pick_place(wc: Workcell, name: str | None, place_xy, place_yaw: float, *, pick_pose: Pose | None = None,
                size=None, feedback: Callable[[str, float], None] | None = None,
-               on_step: Callable[[], None] | None = None, cfg: PickPlaceConfig | None = None) -> PickPlaceResult:
-    """Pick-and-place in the workcell (see the module docstring). Takes ``wc.lock``."""
+               on_step: Callable[[], None] | None = None, cfg: PickPlaceConfig | None = None,
+               dry_run: bool = False) -> PickPlaceResult:
+    """Pick-and-place in the workcell (see the module docstring). Takes ``wc.lock``.
+
+    ``dry_run``: only plan (object, free target, hand clearance, IK reachability) and
+    return success=True with message "plan found" without moving anything."""
     cfg = cfg or getattr(wc, "pick_place_config", None) or PickPlaceConfig()
     with wc.lock:
         t0 = wc.sim_time
@@ -341,6 +345,8 @@ def pick_place(wc: Workcell, name: str | None, place_xy, place_yaw: float, *, pi
             return PickPlaceResult(False, FailureReason.UNREACHABLE, f"no arm configuration reaches {name or 'the object'} "
                                    f"and the target {place_xy.round(3).tolist()} from above", object_name=name, phases=phases)
         g, d = plan
+        if dry_run:
+            return PickPlaceResult(True, FailureReason.NONE, "plan found", object_name=name, phases=phases)
         ex = _Executor(wc, cfg, uid, on_step)
         ex.yaw = g
         constraint = None

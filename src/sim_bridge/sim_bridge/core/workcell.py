@@ -426,11 +426,13 @@ class Workcell:
     # --- robot ----------------------------------------------------------------------------
     def pick_place(self, name: str | None = None, place_xy=(0.0, 0.0), place_yaw: float = 0.0, *,
                    pick_pose: Pose | None = None, size=None, feedback: Callable[[str, float], None] | None = None,
-                   on_step: Callable[[], None] | None = None):
+                   on_step: Callable[[], None] | None = None, dry_run: bool = False):
         """Pick object ``name`` (or the object at ``pick_pose`` with box ``size``) and place
         it with its centre at ``place_xy`` and yaw ``place_yaw`` (world). Returns a
-        PickPlaceResult; see sim_bridge.core.pickplace."""
+        PickPlaceResult; see sim_bridge.core.pickplace. ``feedback(phase, progress)`` is
+        called at each phase; ``on_step()`` after every physics step (under the lock: the
+        node renders from it). ``dry_run`` only plans."""
         from sim_bridge.core.pickplace import pick_place
 
         return pick_place(self, name, place_xy, place_yaw, pick_pose=pick_pose, size=size, feedback=feedback,
-                          on_step=on_step)
+                          on_step=on_step, dry_run=dry_run)
