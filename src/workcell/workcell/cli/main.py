@@ -53,6 +53,7 @@ COMMANDS: dict[str, tuple[object, str]] = {
             "dreamup3d": ("dreamup3d_perception.bench", "DreamUp3D latency"),
             "apex": ("apex_tracker.bench", "APEX frame rate"),
             "rearrange": ("rearrange_planner.bench", "rearrangement task benchmark (thesis Table 4.4)"),
+            "transport": ("workcell.ros.bench_transport", "640x480 RGB-D latency/loss between two processes: shared-memory profile vs DDS defaults"),
         },
         "benchmarks that write their figures to a file",
     ),
