@@ -1,0 +1,10 @@
+# Parameters of the apex_tracker node (apex_tracker/node.py; `ros2 param describe` gives each
+# one's description). Standard ROS 2 parameter file.
+/**/apex_tracker:
+  ros__parameters:
+    checkpoint: ""                                   # empty = the shipped models/apex_cpu/model.pt
+    color_topic: /camera/camera/color/image_raw
+    camera_info_topic: /camera/camera/color/camera_info
+    namespace: /apex
+    threads: 1                                       # torch threads for inference
+    time_jump_s: 1.0                                 # reset tracks on a stamp gap larger than this (or going backwards)

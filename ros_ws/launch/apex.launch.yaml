@@ -1,0 +1,24 @@
+# The APEX tracker: unsupervised segmentation + tracking of objects and the arm on the colour stream.
+#   workcell launch ros_ws/launch/apex.launch.yaml checkpoint:=models/apex_cpu/model.pt
+#   ros2 launch ros_ws/launch/apex.launch.yaml          (on a ROS 2 Jazzy machine)
+# Parameters come from $(dirname)/../config/apex.yaml; the args below override them.
+launch:
+- arg:
+    name: checkpoint
+    default: ""
+    description: "APEX checkpoint (model.pt); empty = the shipped models/apex_cpu/model.pt"
+- arg:
+    name: threads
+    default: "1"
+    description: "torch threads for inference"
+- node:
+    pkg: apex_tracker
+    exec: apex_tracker
+    name: apex_tracker
+    output: screen
+    param:
+    - from: "$(dirname)/../config/apex.yaml"
+    - name: checkpoint
+      value: "$(var checkpoint)"
+    - name: threads
+      value: "$(var threads)"

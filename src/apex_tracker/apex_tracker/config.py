@@ -1,0 +1,169 @@
+"""APEX configuration: one documented dataclass and the named presets (``cpu``, ``gpu``, ``test``).
+
+Symbols follow thesis ch. 4: K-1 foreground components (P propagated slots + D = G*G discovery
+cells), mask-logit bound ``c`` (eq. 4.7), sigma_fg / sigma_bg of the SGMM (eq. 4.1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+from workcell.errors import ConfigError
+
+ABLATIONS = ("none", "image_stn", "no_entropy", "scalor_norm", "gaussian", "gaussian_scalor_norm")
+
+
+@dataclass(frozen=True)
+class ApexConfig:
+    """Every tunable of the APEX model and of its training run."""
+
+    # --- input ---
+    image_size: int = 64  # the model's square input resolution (data are resized to it)
+    # --- feature extraction (DLA-style encoder over [x_t, x_t-1] + ConvLSTM) ---
+    enc_channels: tuple[int, int, int] = (16, 32, 64)  # levels at H, H/2, H/4
+    feat_channels: int = 32  # F: channels of the H/4 x W/4 feature map e_t
+    # --- object slots ---
+    grid: int = 4  # G: discovery cells per side (D = G*G)
+    max_objects: int = 6  # P: propagated slots kept after filtering
+    z_what_dim: int = 32
+    z_bg_dim: int = 8
+    rnn_hidden: int = 64
+    feat_glimpse: int = 8  # side of the STN glimpse taken from e_t (or from x_t, image_stn ablation)
+    obj_glimpse: int = 16  # side of the decoded object patch (rgb + mask logit)
+    min_scale: float = 0.08  # box side as a fraction of the image side
+    max_scale: float = 0.9
+    max_shift: float = 0.25  # propagated box centre moves at most this (normalised [-1,1] units) per frame
+    # --- generative model ---
+    mask_c: float = 5.0  # c of eq. 4.7: mask logits in [-c, c]
+    sigma_fg: float = 0.1
+    sigma_bg: float = 0.04
+    pres_prior_disc: float = 0.1  # Bernoulli prior of a discovered object's presence
+    pres_prior_prop: float = 0.95  # Bernoulli prior that a present object stays present
+    pres_threshold: float = 0.5  # object filtering: slots below this are dropped
+    inclusive_kl: bool = True  # KL(p || q) for z_what / z_where as in the thesis (sec. 4.3.4)
+    # --- ablations (thesis Table 4.3) ---
+    ablation: str = "none"  # one of ABLATIONS
+    # --- training ---
+    seed: int = 0
+    batch_size: int = 4
+    seq_len: int = 8  # training sub-sequence length (frames)
+    lr: float = 1e-4
+    iterations: int = 20000
+    tau_start: float = 1.0  # Gumbel-Softmax temperature, annealed linearly ...
+    tau_end: float = 0.5  # ... to this over ``tau_anneal`` iterations
+    tau_anneal: int = 5000
+    kl_weight: float = 1.0
+    entropy_weight: float = 1.0
+    bf16: bool = True  # bf16 autocast for the convolutions (mask normalisation and likelihood stay fp32)
+    threads: int = 1
+    val_every: int = 1000  # iterations between validations
+    val_videos: int = 40
+    ckpt_minutes: float = 5.0
+
+    @property
+    def num_cells(self) -> int:
+        return self.grid * self.grid
+
+    @property
+    def feat_size(self) -> int:
+        return self.image_size // 4
+
+    @property
+    def image_stn(self) -> bool:
+        return self.ablation == "image_stn"
+
+    @property
+    def use_entropy(self) -> bool:
+        return self.ablation != "no_entropy"
+
+    @property
+    def scalor_norm(self) -> bool:
+        return self.ablation in ("scalor_norm", "gaussian_scalor_norm")
+
+    @property
+    def gaussian_likelihood(self) -> bool:
+        return self.ablation in ("gaussian", "gaussian_scalor_norm")
+
+    def validate(self) -> ApexConfig:
+        if self.image_size % 16:
+            raise ConfigError(f"image_size must be a multiple of 16, got {self.image_size}")
+        if self.ablation not in ABLATIONS:
+            raise ConfigError(f"unknown ablation {self.ablation!r}; known: {', '.join(ABLATIONS)}")
+        if not 0 < self.min_scale < self.max_scale <= 1.0:
+            raise ConfigError("need 0 < min_scale < max_scale <= 1")
+        if self.grid < 1 or self.max_objects < 1:
+            raise ConfigError("grid and max_objects must be >= 1")
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["enc_channels"] = list(self.enc_channels)
+        return d
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> ApexConfig:
+        known = {f.name for f in fields(ApexConfig)}
+        unknown = set(d) - known
+        if unknown:
+            raise ConfigError(f"unknown APEX config keys: {sorted(unknown)}")
+        d = dict(d)
+        if "enc_channels" in d:
+            d["enc_channels"] = tuple(d["enc_channels"])
+        return ApexConfig(**d).validate()
+
+
+PRESETS: dict[str, ApexConfig] = {
+    # 64x64, sized for ~2 h on 2 shared CPU cores (see docs/apex.md for the measured speed)
+    "cpu": ApexConfig(lr=4e-4, seq_len=5, iterations=5000, tau_anneal=2000, val_every=250, val_videos=20),
+    # the thesis's setting at 128x128 (batch 4, 4e4 iterations, lr 1e-4, full 20-frame sequences);
+    # defined but never trained here (no accelerator was lent to this work)
+    "gpu": ApexConfig(
+        image_size=128,
+        enc_channels=(32, 64, 128),
+        feat_channels=64,
+        grid=8,
+        max_objects=10,
+        z_what_dim=64,
+        z_bg_dim=10,
+        rnn_hidden=128,
+        obj_glimpse=32,
+        seq_len=20,
+        iterations=40000,
+        lr=1e-4,
+        bf16=False,
+        threads=8,
+        tau_anneal=10000,
+        val_every=2000,
+        val_videos=200,
+        ckpt_minutes=15.0,
+    ),
+    # shrunk for the unit tests: trains a few steps in seconds
+    "test": ApexConfig(
+        image_size=32,
+        enc_channels=(8, 16, 16),
+        feat_channels=16,
+        grid=2,
+        max_objects=3,
+        z_what_dim=8,
+        z_bg_dim=4,
+        rnn_hidden=16,
+        feat_glimpse=4,
+        obj_glimpse=8,
+        batch_size=2,
+        seq_len=3,
+        lr=3e-3,
+        iterations=30,
+        tau_anneal=10,
+        val_every=15,
+        val_videos=2,
+        bf16=False,
+    ),
+}
+
+
+def get_preset(name: str, **overrides: Any) -> ApexConfig:
+    """A named preset, optionally with some fields replaced."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown APEX preset {name!r}; known: {', '.join(PRESETS)}")
+    return replace(PRESETS[name], **overrides).validate()

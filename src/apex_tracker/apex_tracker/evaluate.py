@@ -1,0 +1,124 @@
+"""Scoring APEX on videos with ground truth: segmentation (ARI, MSC), tracking (MOT), the robot arm.
+
+Ground truth conventions (the `pushing` dataset labels the robot as background, 0):
+- ARI-FG / MSC-FG: over the objects only (pixels with ground-truth label > 0), as the thesis.
+- ARI / MSC (full image): the robot arm is its own ground-truth segment (label ROBOT_LABEL) beside
+  the background, since APEX is meant to segment the arm (thesis fig. 4.3). The variant with the
+  robot merged into the background is reported as ``ari_robot_as_bg``.
+- MOT: ground-truth tracks are the objects and, in ``mot_with_robot``, also the arm (one track).
+  ``mot`` (objects only) counts a predicted arm track as false positives.
+- Robot segmented in a frame (where >= ROBOT_MIN_PIXELS robot pixels are visible): the predicted
+  components that lie mostly (> 50% of their pixels) on the robot, taken together, have IoU > 0.5
+  with the robot mask. ``robot_single`` is the stricter rate where one component alone has IoU > 0.5.
+Predictions are upsampled (nearest) to the ground-truth resolution before scoring.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+import torch
+
+from apex_tracker.data import Video
+from apex_tracker.model import Apex, labels_from_output
+
+ROBOT_LABEL = 65000
+ROBOT_MIN_PIXELS = 20
+
+
+def upsample_labels(lab: np.ndarray, size: int) -> np.ndarray:
+    """(T, s, s) labels -> (T, size, size), nearest."""
+    s = lab.shape[-1]
+    if s == size:
+        return lab
+    idx = (np.arange(size) * s // size).astype(int)
+    return lab[:, idx][:, :, idx]
+
+
+@torch.no_grad()
+def predict_video(model: Apex, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """rgb (T, S, S, 3) uint8 at the model size -> (component labels, track-id labels), each (T, S, S)."""
+    x = torch.from_numpy(rgb).permute(0, 3, 1, 2).float()[None] / 255.0
+    outs = model.infer(x)
+    comps, tracks = [], []
+    for o in outs:
+        c, t = labels_from_output(o)
+        comps.append(c[0].numpy())
+        tracks.append(t[0].numpy())
+    return np.stack(comps), np.stack(tracks)
+
+
+def robot_segmented(pred: np.ndarray, robot: np.ndarray) -> tuple[bool, bool]:
+    """(union of mostly-on-robot components IoU > 0.5, one component IoU > 0.5) for one frame."""
+    union = np.zeros_like(robot)
+    single = False
+    for lab in np.unique(pred):
+        if lab == 0:
+            continue
+        m = pred == lab
+        inter = np.logical_and(m, robot).sum()
+        if inter / m.sum() > 0.5:
+            union |= m
+        if inter / np.logical_or(m, robot).sum() > 0.5:
+            single = True
+    iou = np.logical_and(union, robot).sum() / max(np.logical_or(union, robot).sum(), 1)
+    return bool(iou > 0.5), single
+
+
+def score_videos(
+    model: Apex, videos: Iterable[Video], gt_full: Iterable[tuple[np.ndarray, np.ndarray]] | None = None
+) -> dict[str, float]:
+    """Score videos. ``videos`` at the model size; ``gt_full`` optionally yields (mask, robot_mask) at the
+    native resolution per video (then predictions are upsampled to it), else the resized GT is used."""
+    from workcell.metrics.segmentation import ari, ari_fg, msc
+    from workcell.metrics.tracking import mot_scores
+
+    model.eval()
+    rows: list[dict[str, float]] = []
+    mot_obj, mot_rob = [], []
+    rob_union = rob_single = rob_frames = 0
+    gt_iter = iter(gt_full) if gt_full is not None else None
+    n_videos = 0
+    for v in videos:
+        _, tracks = predict_video(model, v.rgb)
+        if gt_iter is not None:
+            mask, robot = next(gt_iter)
+        else:
+            mask, robot = v.mask, v.robot_mask
+        tracks = upsample_labels(tracks, mask.shape[-1])
+        mask = mask.astype(np.int64)
+        with_robot = np.where(robot & (mask == 0), ROBOT_LABEL, mask)
+        for t in range(mask.shape[0]):
+            r = {
+                "ari_fg": ari_fg(mask[t], tracks[t]),
+                "msc_fg": msc(mask[t], tracks[t], foreground_only=True),
+                "ari": ari(with_robot[t], tracks[t]),
+                "msc": msc(with_robot[t], tracks[t]),
+                "ari_robot_as_bg": ari(mask[t], tracks[t]),
+            }
+            rows.append(r)
+            if robot[t].sum() >= ROBOT_MIN_PIXELS:
+                u, s = robot_segmented(tracks[t], robot[t])
+                rob_frames += 1
+                rob_union += u
+                rob_single += s
+        mot_obj.append((mask, tracks))
+        mot_rob.append((with_robot, tracks))
+        n_videos += 1
+    out: dict[str, float] = {"videos": float(n_videos), "frames": float(len(rows))}
+    for k in rows[0] if rows else []:
+        vals = np.array([r[k] for r in rows], float)
+        vals = vals[np.isfinite(vals)]
+        out[k] = float(vals.mean()) if len(vals) else float("nan")
+        out[k + "_std"] = float(vals.std()) if len(vals) else float("nan")
+    for name, data in (("mot", mot_obj), ("mot_with_robot", mot_rob)):
+        if data:
+            s = mot_scores(data)
+            for k in ("mota", "motp", "matches", "id_switches", "false_positives", "misses", "mostly_detected", "mostly_tracked"):
+                out[f"{name}_{k}"] = float(getattr(s, k))
+            out[f"{name}_id_switches_per_video"] = s.num_switches / max(n_videos, 1)
+    out["robot_frames"] = float(rob_frames)
+    out["robot_segmented_rate"] = rob_union / rob_frames if rob_frames else float("nan")
+    out["robot_single_component_rate"] = rob_single / rob_frames if rob_frames else float("nan")
+    return out

@@ -1,0 +1,240 @@
+"""ROS 2 node `apex_tracker`: colour images in, APEX tracks out (thin glue around ApexPipeline).
+
+Subscribes:  /camera/camera/color/image_raw (rgb8, sensor QoS), .../color/camera_info (for markers)
+Publishes:   /apex/instance_mask (16UC1, label = track id), /apex/label_info (latched),
+             /apex/detections (Detection2DArray, id = track id), /apex/latents (ObjectLatents, z_what),
+             /apex/markers (MarkerArray, 2D boxes drawn on a plane 1 m in front of the camera),
+             /diagnostics
+Services:    /apex/reset (std_srvs/Trigger): forget tracks (call it on a scene reset)
+The recurrent state is also reset when the input stamp goes backwards or jumps by more than
+``time_jump_s``. Frames arriving while the model is busy replace the pending one (counted as drops).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Point
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import ColorRGBA
+from std_srvs.srv import Trigger
+from vision_msgs.msg import Detection2DArray, LabelInfo
+from visualization_msgs.msg import Marker, MarkerArray
+from workcell_msgs.msg import ObjectLatents
+
+from apex_tracker.pipeline import ApexPipeline, make_apex
+from workcell.constants import (
+    ENCODING_COLOR,
+    NS_APEX,
+    REL_INSTANCE_MASK,
+    REL_LABEL_INFO,
+    REL_LATENTS,
+    REL_MARKERS,
+    TOPIC_APEX_DETECTIONS,
+    TOPIC_COLOR_IMAGE,
+    TOPIC_COLOR_INFO,
+    ns_topic,
+)
+from workcell.env import apply_ros_environment
+from workcell.errors import InputError, WorkcellError
+from workcell.records import CameraModel, RGBDFrame, SceneEstimate
+from workcell.ros.conversions import (
+    camera_info_to_model,
+    image_to_numpy,
+    label_info,
+    make_header,
+    mask_to_image,
+    scene_to_detection2d_array,
+    scene_to_latents,
+    stamp_to_ns,
+)
+from workcell.ros.diagnostics import NodeStats, attach_diagnostics
+from workcell.ros.qos import describe_qos, latched_qos, sensor_qos
+
+
+def boxes_to_markers(scene: SceneEstimate, camera: CameraModel | None, frame_id: str, width: int, height: int) -> MarkerArray:
+    """2D boxes (pixels) as LINE_STRIP markers on the plane z = 1 m of the optical frame, plus id texts."""
+    fx = camera.fx if camera else float(width)
+    fy = camera.fy if camera else float(width)
+    cx0 = camera.cx if camera else width / 2.0
+    cy0 = camera.cy if camera else height / 2.0
+    header = make_header(frame_id, scene.stamp_ns)
+    out = MarkerArray()
+    out.markers.append(Marker(header=header, ns="apex", id=0, action=Marker.DELETEALL))
+    for k, obj in enumerate(scene.objects):
+        if obj.bbox2d is None:
+            continue
+        cx, cy, w, h = obj.bbox2d
+        us = [cx - w / 2, cx + w / 2, cx + w / 2, cx - w / 2, cx - w / 2]
+        vs = [cy - h / 2, cy - h / 2, cy + h / 2, cy + h / 2, cy - h / 2]
+        hue = (int(obj.id) * 0.618) % 1.0 if obj.id.isdigit() else 0.5
+        color = ColorRGBA(r=float(hue), g=float(1 - hue), b=0.8, a=1.0)
+        line = Marker(header=header, ns="apex", id=2 * k + 1, type=Marker.LINE_STRIP, action=Marker.ADD)
+        line.points = [Point(x=(u - cx0) / fx, y=(v - cy0) / fy, z=1.0) for u, v in zip(us, vs)]
+        line.scale.x = 0.005
+        line.color = color
+        line.pose.orientation.w = 1.0
+        text = Marker(header=header, ns="apex", id=2 * k + 2, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD)
+        text.pose.position = Point(x=(us[0] - cx0) / fx, y=(vs[0] - cy0) / fy, z=1.0)
+        text.pose.orientation.w = 1.0
+        text.scale.z = 0.03
+        text.color = color
+        text.text = obj.id
+        out.markers += [line, text]
+    return out
+
+
+class ApexNode(Node):
+    """Runs an ApexPipeline on the colour stream. ``pipeline`` may be given (tests); else it is loaded
+    from the ``checkpoint`` parameter (empty = the shipped models/apex_cpu/model.pt)."""
+
+    def __init__(self, pipeline: ApexPipeline | None = None, **kwargs) -> None:  # noqa: ANN003
+        super().__init__("apex_tracker", **kwargs)
+        self.declare_parameter("checkpoint", "", ParameterDescriptor(description="APEX checkpoint (model.pt); empty = shipped model"))
+        self.declare_parameter("color_topic", TOPIC_COLOR_IMAGE, ParameterDescriptor(description="colour image topic (rgb8)"))
+        self.declare_parameter("camera_info_topic", TOPIC_COLOR_INFO, ParameterDescriptor(description="colour CameraInfo (markers only)"))
+        self.declare_parameter("namespace", NS_APEX, ParameterDescriptor(description="output namespace"))
+        self.declare_parameter("threads", 1, ParameterDescriptor(description="torch threads for inference (>= 1)"))
+        self.declare_parameter("time_jump_s", 1.0, ParameterDescriptor(description="reset tracks when the stamp jumps forward by more than this (s) or goes backwards"))
+        self.add_on_set_parameters_callback(self._on_params)
+        self.stats = NodeStats(name=self.get_fully_qualified_name(), hardware_id="apex_tracker")
+        self.stats.set_value("pipeline", "apex")
+        ckpt = self.get_parameter("checkpoint").value
+        self.pipeline = pipeline if pipeline is not None else make_apex(ckpt or None, threads=int(self.get_parameter("threads").value))
+        self.time_jump_ns = int(float(self.get_parameter("time_jump_s").value) * 1e9)
+        ns = str(self.get_parameter("namespace").value)
+        qos = sensor_qos()
+        self.pub_mask = self.create_publisher(Image, ns_topic(ns, REL_INSTANCE_MASK), qos)
+        self.pub_labels = self.create_publisher(LabelInfo, ns_topic(ns, REL_LABEL_INFO), latched_qos())
+        det_topic = TOPIC_APEX_DETECTIONS if ns == NS_APEX else ns_topic(ns, "detections")
+        self.pub_det = self.create_publisher(Detection2DArray, det_topic, qos)
+        self.pub_lat = self.create_publisher(ObjectLatents, ns_topic(ns, REL_LATENTS), qos)
+        self.pub_markers = self.create_publisher(MarkerArray, ns_topic(ns, REL_MARKERS), qos)
+        color_topic = str(self.get_parameter("color_topic").value)
+        self.create_subscription(Image, color_topic, self._on_image, qos)
+        self.create_subscription(CameraInfo, str(self.get_parameter("camera_info_topic").value), self._on_info, qos)
+        self.create_service(Trigger, ns_topic(ns, "reset"), self._on_reset)
+        attach_diagnostics(self, self.stats)
+        self.camera: CameraModel | None = None
+        self.last_stamp: int | None = None
+        self.last_labels: tuple[int, ...] | None = None
+        self._pending: Image | None = None
+        self._cv = threading.Condition()
+        self._model_lock = threading.Lock()
+        self.time_jump_resets = 0
+        self._stop = False
+        self._worker = threading.Thread(target=self._loop, name="apex_worker", daemon=True)
+        self._worker.start()
+        self.get_logger().info(f"apex_tracker: {color_topic} [{describe_qos(qos)}] -> {ns}/*")
+
+    # --- parameters / services ------------------------------------------------------------------
+    def _on_params(self, params) -> SetParametersResult:  # noqa: ANN001
+        for p in params:
+            if p.name == "threads" and int(p.value) < 1:
+                return SetParametersResult(successful=False, reason="threads must be >= 1")
+            if p.name == "time_jump_s":
+                if float(p.value) <= 0:
+                    return SetParametersResult(successful=False, reason="time_jump_s must be > 0")
+                self.time_jump_ns = int(float(p.value) * 1e9)
+            if p.name in ("checkpoint", "color_topic", "camera_info_topic", "namespace") and hasattr(self, "pipeline"):
+                return SetParametersResult(successful=False, reason=f"{p.name} is read-only after start")
+        return SetParametersResult(successful=True)
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        with self._model_lock:
+            self.pipeline.reset()
+            self.last_stamp = None
+        response.success = True
+        response.message = "APEX tracks reset"
+        self.get_logger().info("reset requested: tracks cleared")
+        return response
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        try:
+            self.camera = camera_info_to_model(msg)
+        except InputError as exc:
+            self.get_logger().warning(f"camera_info rejected: {self.stats.rejected(exc)}")
+
+    # --- frames ------------------------------------------------------------------------------
+    def _on_image(self, msg: Image) -> None:
+        self.stats.frame_in()
+        with self._cv:
+            if self._pending is not None:
+                self.stats.drop()
+            self._pending = msg
+            self._cv.notify()
+
+    def _loop(self) -> None:
+        while True:
+            with self._cv:
+                while self._pending is None and not self._stop:
+                    self._cv.wait(0.5)
+                if self._stop:
+                    return
+                msg, self._pending = self._pending, None
+            try:
+                with self._model_lock:
+                    self._process(msg)
+            except WorkcellError as exc:
+                self.get_logger().warning(f"frame rejected: {self.stats.rejected(exc)}")
+            except Exception as exc:  # noqa: BLE001 - a node must keep running; reported on /diagnostics
+                self.get_logger().error(f"APEX failed on a frame: {self.stats.rejected(exc)}")
+
+    def _process(self, msg: Image) -> None:
+        t0 = time.monotonic()
+        rgb = image_to_numpy(msg, expected_encodings=(ENCODING_COLOR,))
+        stamp = stamp_to_ns(msg.header.stamp)
+        if self.last_stamp is not None and (stamp < self.last_stamp or stamp - self.last_stamp > self.time_jump_ns):
+            self.get_logger().info(f"time jump {(stamp - self.last_stamp) / 1e9:+.3f} s: tracks reset")
+            self.pipeline.reset()
+            self.time_jump_resets += 1
+            self.stats.set_value("resets on time jumps", self.time_jump_resets)
+        self.last_stamp = stamp
+        h, w = rgb.shape[:2]
+        cam = self.camera or CameraModel(w, h, np.array([[w, 0, w / 2], [0, w, h / 2], [0, 0, 1.0]]))
+        frame = RGBDFrame(rgb=rgb, depth=np.zeros((h, w), np.float32), camera=cam, T_world_camera=None, stamp_ns=stamp)
+        scene = self.pipeline.process(frame)
+        fid = msg.header.frame_id
+        self.pub_mask.publish(mask_to_image(scene.instance_mask, stamp, fid))
+        labels = tuple(o.mask_id for o in scene.objects)
+        if labels != self.last_labels:
+            self.pub_labels.publish(label_info({o.mask_id: f"track_{o.id}" for o in scene.objects}, stamp, fid))
+            self.last_labels = labels
+        self.pub_det.publish(scene_to_detection2d_array(scene, fid, stamp))
+        self.pub_lat.publish(scene_to_latents(scene, stamp, fid))
+        self.pub_markers.publish(boxes_to_markers(scene, self.camera, fid, w, h))
+        self.stats.set_value("tracks", len(scene.objects))
+        self.stats.frame_out(latency_s=time.monotonic() - t0)
+
+    def destroy_node(self) -> None:
+        with self._cv:
+            self._stop = True
+            self._cv.notify()
+        self._worker.join(timeout=2.0)
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    apply_ros_environment()
+    try:
+        with rclpy.init(args=args):
+            node = ApexNode()
+            try:
+                rclpy.spin(node)
+            finally:
+                node.destroy_node()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except WorkcellError as exc:
+        print(f"apex_tracker: error: {exc}")
+        raise SystemExit(1) from exc
+
+
+if __name__ == "__main__":
+    main()

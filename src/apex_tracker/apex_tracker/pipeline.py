@@ -1,0 +1,108 @@
+"""The APEX perception pipeline: RGBDFrame in, SceneEstimate out, recurrent state kept between calls.
+
+``make_apex(checkpoint=...)`` is registered as pipeline "apex" in workcell.pipelines. The colour
+image is resized to the model's resolution (area averaging), APEX runs one recurrent step, and the
+argmax instance mask is resized back (nearest) to the input size. Labels in the mask are track ids
+(stable over time, until ``reset()``); the robot arm, when APEX segments it, appears as one or more
+tracks like any object (APEX does not know which component is the arm).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as Fn
+
+from apex_tracker.checkpoint import load_model
+from apex_tracker.model import Apex, ApexState, box_to_pixels, labels_from_output
+from workcell.errors import InputError
+from workcell.records import ObjectEstimate, RGBDFrame, SceneEstimate
+
+REPO_ROOT = Path(__file__).resolve().parents[3]
+DEFAULT_CHECKPOINT = REPO_ROOT / "models" / "apex_cpu" / "model.pt"
+MAX_LABEL = 65534  # uint16 labels; 65535 means "unlabeled" in vision_msgs
+
+
+class ApexPipeline:
+    """Stateful APEX inference. ``process`` is not thread-safe: one caller at a time."""
+
+    name = "apex"
+
+    def __init__(self, model: Apex, threads: int | None = None) -> None:
+        self.model = model.eval()
+        self.cfg = model.cfg
+        if threads is not None:
+            torch.set_num_threads(threads)
+        self.state: ApexState | None = None
+        self.frames_since_reset = 0
+
+    def reset(self) -> None:
+        """Forget all tracks and the recurrent state (a new scene starts)."""
+        self.state = None
+        self.frames_since_reset = 0
+
+    def _to_tensor(self, rgb: np.ndarray) -> torch.Tensor:
+        if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3:
+            raise InputError(f"APEX needs an (H, W, 3) colour image, got {getattr(rgb, 'shape', type(rgb))}")
+        if rgb.dtype != np.uint8:
+            raise InputError(f"APEX needs a uint8 colour image, got {rgb.dtype}")
+        if min(rgb.shape[:2]) < 8:
+            raise InputError(f"colour image {rgb.shape[1]}x{rgb.shape[0]} is too small")
+        x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float() / 255.0
+        S = self.cfg.image_size
+        if x.shape[-2:] != (S, S):
+            x = Fn.interpolate(x, size=(S, S), mode="area")
+        return x
+
+    @torch.no_grad()
+    def process(self, frame: RGBDFrame) -> SceneEstimate:
+        t0 = time.perf_counter()
+        H, W = frame.rgb.shape[:2] if isinstance(frame.rgb, np.ndarray) and frame.rgb.ndim == 3 else (0, 0)
+        x = self._to_tensor(frame.rgb)
+        if self.state is None:
+            self.state = self.model.init_state(1)
+        t1 = time.perf_counter()
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.cfg.bf16):
+            out, self.state = self.model.step(x, self.state, sample=False, need_loss=False)
+        t2 = time.perf_counter()
+        _, track = labels_from_output(out)  # (1, S, S)
+        lab = track[0].numpy()
+        S = lab.shape[0]
+        ys = (np.arange(H) * S // H).astype(int)
+        xs = (np.arange(W) * S // W).astype(int)
+        mask = np.minimum(lab[ys][:, xs], MAX_LABEL).astype(np.uint16)  # (H, W)
+        ids = out.ids[0].numpy()
+        boxes = box_to_pixels(out.box[0].float(), W, H).numpy()  # (K1, 4)
+        z_what = out.z_what[0].float().numpy()
+        prob = out.pres_prob[0].float().numpy()
+        present_labels = set(np.unique(mask).tolist()) - {0}
+        objects = []
+        for k in np.argsort(ids):
+            tid = int(ids[k])
+            if tid <= 0 or min(tid, MAX_LABEL) not in present_labels:
+                continue
+            objects.append(
+                ObjectEstimate(
+                    id=str(tid),
+                    mask_id=min(tid, MAX_LABEL),
+                    score=float(prob[k]),
+                    latent=z_what[k].astype(np.float32).copy(),
+                    bbox2d=tuple(float(v) for v in boxes[k]),
+                )
+            )
+        self.frames_since_reset += 1
+        t3 = time.perf_counter()
+        return SceneEstimate(
+            stamp_ns=int(frame.stamp_ns),
+            instance_mask=mask,
+            objects=objects,
+            timings={"preprocess": t1 - t0, "model": t2 - t1, "postprocess": t3 - t2, "total": t3 - t0},
+        )
+
+
+def make_apex(checkpoint: str | Path | None = None, threads: int | None = None, **_: object) -> ApexPipeline:
+    """The registered factory: load ``checkpoint`` (default: the shipped models/apex_cpu/model.pt)."""
+    return ApexPipeline(load_model(checkpoint or DEFAULT_CHECKPOINT), threads=threads)

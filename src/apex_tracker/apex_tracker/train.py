@@ -1,0 +1,176 @@
+"""Train APEX unsupervised on `pushing` videos (no labels are read for training; validation scores
+ARI-FG/MSC-FG/ARI on the val split).
+
+  workcell train apex --config cpu --data data/pushing --out runs/apex_cpu [--resume] [--max-minutes M]
+
+Writes to --out: last.pt (model + optimiser + RNG, for --resume), best.pt (best validation score,
+shipping format), log.jsonl (one line per log/validation step).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from apex_tracker.checkpoint import save_model
+from apex_tracker.config import ABLATIONS, PRESETS, get_preset
+from apex_tracker.data import Video, VideoFolder, sample_clips, synthetic_video
+from apex_tracker.evaluate import score_videos
+from apex_tracker.model import Apex
+from workcell.errors import CheckpointError, DatasetError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", default="cpu", choices=sorted(PRESETS), help="named preset (default: cpu)")
+    p.add_argument("--data", type=Path, help="pushing dataset directory (with train/ and val/)")
+    p.add_argument("--synthetic", type=int, default=0, help="train on N synthetic moving-shape videos instead of --data")
+    p.add_argument("--out", type=Path, required=True, help="run directory (checkpoints, log)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--init", type=Path, help="start from the weights of this checkpoint (fine-tuning)")
+    p.add_argument("--max-minutes", type=float, default=None, help="stop (with a checkpoint) after this wall time")
+    p.add_argument("--iterations", type=int, default=None, help="override the preset's iteration count")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: the preset's)")
+    p.add_argument("--ablation", choices=ABLATIONS, default=None, help="thesis Table 4.3 ablation")
+    p.add_argument("--seed", type=int, default=None, help="override the preset's seed")
+    p.add_argument("--lr", type=float, default=None, help="override the preset's learning rate")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _overrides(args: argparse.Namespace) -> dict:
+    o = {}
+    for k in ("iterations", "threads", "ablation", "seed", "lr"):
+        if getattr(args, k) is not None:
+            o[k] = getattr(args, k)
+    return o
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = get_preset(args.config, **_overrides(args))
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+
+    # --- data -------------------------------------------------------------------------------
+    train_folder: VideoFolder | None = None
+    val_videos: list[Video]
+    if args.synthetic:
+        train_videos = [synthetic_video(s, cfg.image_size) for s in range(args.synthetic)]
+        val_videos = [synthetic_video(10**6 + s, cfg.image_size) for s in range(cfg.val_videos)]
+    elif args.data is not None:
+        train_folder = VideoFolder(args.data / "train", cfg.image_size)
+        train_videos = train_folder.videos
+        val_dir = args.data / "val"
+        val_videos = VideoFolder(val_dir, cfg.image_size, limit=cfg.val_videos).videos if val_dir.is_dir() else []
+    else:
+        raise DatasetError("give --data DIR or --synthetic N")
+    if not train_videos:
+        raise DatasetError(f"{args.data}/train holds no videos yet")
+
+    # --- model ------------------------------------------------------------------------------
+    model = Apex(cfg)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    it, best, elapsed = 0, -float("inf"), 0.0
+    last = out / "last.pt"
+    if args.resume and last.exists():
+        ck = torch.load(last, map_location="cpu", weights_only=True)
+        mismatch = sorted(k for k, v in cfg.to_dict().items() if k != "iterations" and ck["config"].get(k) != v)
+        if mismatch:
+            raise CheckpointError(f"{last}: trained with another config (differs in {mismatch}); resume with the same preset and overrides")
+        model.load_state_dict(ck["state_dict"])
+        opt.load_state_dict(ck["optim"])
+        it, best, elapsed = int(ck["iteration"]), float(ck["best"]), float(ck["elapsed"])
+        torch.set_rng_state(ck["torch_rng"])
+        rng = np.random.default_rng([cfg.seed, it])
+        print(f"resumed from {last} at iteration {it}")
+    elif args.init is not None:
+        ck = torch.load(args.init, map_location="cpu", weights_only=True)
+        model.load_state_dict(ck["state_dict"])
+        print(f"initialised from {args.init}")
+
+    def checkpoint() -> None:
+        torch.save(
+            {
+                "config": cfg.to_dict(),
+                "state_dict": model.state_dict(),
+                "optim": opt.state_dict(),
+                "iteration": it,
+                "best": best,
+                "elapsed": elapsed + time.time() - t_start,
+                "torch_rng": torch.get_rng_state(),
+            },
+            out / "last.pt.tmp",
+        )
+        (out / "last.pt.tmp").replace(last)
+
+    def validate() -> dict[str, float]:
+        nonlocal best
+        if not val_videos and args.data is not None and (args.data / "val").is_dir():
+            val_videos.extend(VideoFolder(args.data / "val", cfg.image_size, limit=cfg.val_videos).videos)
+        if not val_videos:
+            return {}
+        s = score_videos(model, val_videos)
+        model.train()
+        score = float(np.nanmean([s["ari_fg"], s["msc_fg"], s["ari"]]))
+        s["score"] = score
+        if score > best:
+            best = score
+            save_model(model, out / "best.pt", extra={"iteration": it, "val": {k: float(v) for k, v in s.items()}})
+        return s
+
+    log = (out / "log.jsonl").open("a")
+    t_start = time.time()
+    t_ckpt = time.time()
+    model.train()
+    bar = tqdm(total=cfg.iterations, initial=it, disable=args.quiet, desc="apex", dynamic_ncols=True)
+    ema: dict[str, float] = {}
+    while it < cfg.iterations:
+        if args.max_minutes is not None and time.time() - t_start > 60 * args.max_minutes:
+            print(f"stopping at --max-minutes {args.max_minutes}")
+            break
+        if train_folder is not None and it % 200 == 0 and not train_folder.complete:
+            n = train_folder.rescan()
+            if n:
+                print(f"rescan: {n} new training videos ({len(train_folder)} in all)")
+        tau = cfg.tau_start + (cfg.tau_end - cfg.tau_start) * min(1.0, it / max(cfg.tau_anneal, 1))
+        x = sample_clips(train_videos, cfg.batch_size, cfg.seq_len, rng)
+        terms = model(x, tau=tau)
+        opt.zero_grad(set_to_none=True)
+        terms["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+        opt.step()
+        it += 1
+        for k, v in terms.items():
+            v = float(v.detach())
+            ema[k] = 0.95 * ema.get(k, v) + 0.05 * v
+        bar.update(1)
+        bar.set_postfix(loss=f"{ema['loss']:.3f}", kl=f"{ema['kl']:.4f}", obj=f"{ema['objects']:.1f}")
+        if it % 50 == 0:
+            log.write(json.dumps({"it": it, "t": elapsed + time.time() - t_start, "tau": tau, **ema}) + "\n")
+            log.flush()
+        if it % cfg.val_every == 0 or it == cfg.iterations:
+            s = validate()
+            log.write(json.dumps({"it": it, "val": s}) + "\n")
+            log.flush()
+            if s:
+                tqdm.write(f"[val {it}] ARI-FG {s['ari_fg']:.3f} MSC-FG {s['msc_fg']:.3f} ARI {s['ari']:.3f} MOTA {s['mot_mota']:.1f} robot {s['robot_segmented_rate']:.2f}")
+        if time.time() - t_ckpt > 60 * cfg.ckpt_minutes:
+            checkpoint()
+            t_ckpt = time.time()
+    bar.close()
+    if it % cfg.val_every:
+        s = validate()
+        log.write(json.dumps({"it": it, "val": s}) + "\n")
+    checkpoint()
+    if not (out / "best.pt").exists():
+        save_model(model, out / "best.pt", extra={"iteration": it})
+    log.close()
+    print(f"done: {it} iterations, best validation score {best:.3f}; checkpoints in {out}")
+    return 0

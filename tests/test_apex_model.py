@@ -1,0 +1,219 @@
+"""APEX core: module shapes and gradients, mask normalisation (eq. 4.7-4.12), the context term
+(eq. 4.18), the shrunk preset's loss falling, checkpoints, the pipeline and the training command."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from apex_tracker.checkpoint import load_model, save_model
+from apex_tracker.config import ABLATIONS, PRESETS, get_preset
+from apex_tracker.data import sample_clips, synthetic_video
+from apex_tracker.model import Apex, context_term, crop, labels_from_output, place
+from apex_tracker.pipeline import ApexPipeline
+from workcell.errors import CheckpointError, ConfigError, InputError
+from workcell.records import CameraModel, RGBDFrame
+
+
+@pytest.fixture(autouse=True)
+def _threads():
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+
+
+def _video(cfg, B=2, T=3, seed=0):
+    vids = [synthetic_video(seed + i, cfg.image_size, T=T) for i in range(B)]
+    return sample_clips(vids, B, T, np.random.default_rng(seed))
+
+
+def test_step_shapes_and_gradients():
+    cfg = get_preset("test")
+    model = Apex(cfg)
+    B, T, S = 2, 3, cfg.image_size
+    x = _video(cfg, B, T)
+    assert x.shape == (B, T, 3, S, S)
+    state = model.init_state(B)
+    out, state = model.step(x[:, 0], state, tau=0.5)
+    K1 = cfg.max_objects + cfg.num_cells
+    assert out.masks.shape == (B, 1 + K1, S, S)
+    assert out.recon.shape == (B, 3, S, S)
+    assert out.box.shape == (B, K1, 4) and out.z_what.shape == (B, K1, cfg.z_what_dim)
+    assert out.pres_prob.shape == (B, K1) and out.ids.shape == (B, K1)
+    assert state.box.shape == (B, cfg.max_objects, 4) and state.lstm[0].shape == (B, cfg.feat_channels, S // 4, S // 4)
+    terms = model(x, tau=0.5)
+    assert all(torch.isfinite(v) for v in terms.values())
+    terms["loss"].backward()
+    for name in ("encoder.lstm.gates.weight", "decoder.fc.weight", "disc_where.weight", "rnn_what.weight_ih",
+                 "background.dec_fc.weight", "disc_proposal.0.weight"):
+        g = dict(model.named_parameters())[name].grad
+        assert g is not None and torch.isfinite(g).all() and g.abs().sum() > 0, name
+    # propagation RNNs get gradients once an object is carried over from frame 1 to frame 2
+    g = model.rnn_where.weight_ih.grad
+    assert g is not None and torch.isfinite(g).all()
+
+
+def test_mask_normalisation_sums_to_one_and_respects_presence():
+    cfg = get_preset("test")
+    model = Apex(cfg)
+    c = cfg.mask_c
+    B, K1, H = 2, 5, 16
+    alpha = c * torch.tanh(torch.randn(B, K1, H, H) * 2)  # eq. 4.7 range
+    softplus_img = torch.nn.functional.softplus(alpha)
+    z_pres = torch.tensor([[1.0, 1.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0, 0.0]])
+    masks, m_fg = model.normalise(alpha, softplus_img, z_pres)
+    m_bg = 1.0 - m_fg
+    total = m_bg + masks.sum(1)
+    torch.testing.assert_close(total, torch.ones_like(total))
+    assert (masks >= 0).all() and (m_fg <= 1).all()
+    # eq. 4.9: present logits lie in [c, 3c], absent ones in [-c, c]: at every pixel an absent
+    # component's share is at most the smallest present share (ties only where a present alpha = -c,
+    # where m_fg itself is tiny), so absent masks stay ~0
+    share = masks[0] / m_fg[0].clamp_min(1e-12)
+    assert (share[2:4].max(0).values <= share[[0, 1, 4]].min(0).values + 1e-5).all()
+    assert masks[0, 2:4].max() < 0.01
+    far = alpha[0, [0, 1, 4]].min(0).values > 0  # where every present alpha > 0, absent shares are < e^-c
+    assert masks[0, 2:4][:, far].max() < math.exp(-c)
+    # nothing present -> all background
+    assert masks[1].abs().max() == 0 and torch.allclose(m_bg[1], torch.ones(H, H))
+    # one present component alone: m_1 = m_fg = tanh(softplus(alpha_1)) (eq. 4.8 with one term)
+    only = torch.tensor([[1.0, 0, 0, 0, 0]])
+    a1 = alpha[:1].clone()
+    a1[0, 0] = (a1[0, 0].abs() + 1.0).clamp(max=c)  # present logit >= 2c + 1 beats absent ones (<= c) by >= c + 1
+    sp1 = torch.nn.functional.softplus(a1)
+    m1, fg1 = model.normalise(a1, sp1, only)
+    torch.testing.assert_close(fg1[0], torch.tanh(sp1[0, 0]))
+    assert (m1[0, 0] - fg1[0]).abs().max() < (K1 - 1) * math.exp(-(c + 1))
+
+
+def test_scalor_norm_ablation_is_a_partition():
+    cfg = get_preset("test", ablation="scalor_norm")
+    model = Apex(cfg)
+    alpha = torch.randn(1, 4, 8, 8) * 3
+    masks, m_fg = model.normalise(alpha, torch.nn.functional.softplus(alpha), torch.tensor([[1.0, 1.0, 0.0, 1.0]]))
+    assert (masks.sum(1) <= 1 + 1e-6).all() and masks[0, 2].abs().max() == 0
+
+
+def test_context_term_suppresses_rediscovery():
+    # scope = 1 - m_prop: a propagated object explains the left half
+    scope = torch.ones(1, 8, 8)
+    scope[:, :, :4] = 0.0
+    sp = torch.zeros(1, 3, 8, 8)
+    sp[0, 0, 2:6, 0:4] = 5.0  # proposal entirely on the explained half
+    sp[0, 1, 2:6, 4:8] = 5.0  # entirely on the unexplained half
+    sp[0, 2, 2:6, 2:6] = 5.0  # half and half
+    ctx = context_term(scope, sp)
+    torch.testing.assert_close(ctx, torch.tensor([[0.0, 1.0, 0.5]]))
+
+
+def test_stn_crop_and_place_are_inverse():
+    img = torch.zeros(1, 1, 32, 32)
+    img[:, :, 8:16, 16:24] = 1.0  # a square at pixels x 16..23, y 8..15
+    box = torch.tensor([[0.25, -0.25, 0.25, 0.25]])  # centre x = 20 px, y = 12 px, side 8 px
+    g = crop(img, box, 8)
+    assert g.mean() > 0.9
+    back = place(g, box, 32)
+    assert (back[:, :, 8:16, 16:24] > 0.5).float().mean() > 0.9 and back[:, :, :, :12].abs().max() == 0
+
+
+def test_all_ablations_run():
+    for ab in ABLATIONS:
+        model = Apex(get_preset("test", ablation=ab))
+        terms = model(_video(model.cfg, 1, 2))
+        assert torch.isfinite(terms["loss"]), ab
+    with pytest.raises(ConfigError):
+        get_preset("test", ablation="nonsense")
+    with pytest.raises(ConfigError):
+        get_preset("nope")
+    assert set(PRESETS) == {"cpu", "gpu", "test"}
+
+
+def test_test_preset_loss_falls():
+    cfg = get_preset("test")
+    model = Apex(cfg)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    vids = [synthetic_video(i, cfg.image_size, T=6) for i in range(6)]
+    rng = np.random.default_rng(0)
+    losses = []
+    for _ in range(30):
+        terms = model(sample_clips(vids, cfg.batch_size, cfg.seq_len, rng), tau=1.0)
+        opt.zero_grad()
+        terms["loss"].backward()
+        opt.step()
+        losses.append(float(terms["loss"].detach()))
+    assert np.mean(losses[-8:]) < np.mean(losses[:8]) - 0.1, losses
+
+
+def test_checkpoint_roundtrip_and_refusal(tmp_path):
+    model = Apex(get_preset("test"))
+    save_model(model, tmp_path / "m.pt")
+    loaded = load_model(tmp_path / "m.pt", preset="test")
+    for (k, a), b in zip(model.state_dict().items(), loaded.state_dict().values()):
+        assert torch.equal(a, b), k
+    with pytest.raises(CheckpointError):
+        load_model(tmp_path / "m.pt", preset="cpu")
+    with pytest.raises(CheckpointError):
+        load_model(tmp_path / "missing.pt")
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError):
+        load_model(tmp_path / "bad.pt")
+
+
+def _frames(S=48, T=6):
+    v = synthetic_video(5, S, T=T, n_objects=2)
+    cam = CameraModel(S, S, np.array([[S, 0, S / 2], [0, S, S / 2], [0, 0, 1.0]]))
+    return v, [RGBDFrame(v.rgb[t], np.zeros((S, S), np.float32), cam, None, stamp_ns=t * 10**8) for t in range(T)]
+
+
+def test_pipeline_records_and_state():
+    model = Apex(get_preset("test"))
+    pipe = ApexPipeline(model)
+    _, frames = _frames()
+    ests = [pipe.process(f) for f in frames]
+    for f, est in zip(frames, ests):
+        assert est.instance_mask.shape == (48, 48) and est.instance_mask.dtype == np.uint16
+        assert est.stamp_ns == f.stamp_ns
+        labels = set(np.unique(est.instance_mask).tolist()) - {0}
+        assert {o.mask_id for o in est.objects} == labels
+        for o in est.objects:
+            assert o.latent.shape == (model.cfg.z_what_dim,) and len(o.bbox2d) == 4 and o.id == str(o.mask_id)
+    assert pipe.state is not None and pipe.frames_since_reset == len(frames)
+    # the same frames after reset() give the same result (state really restarted)
+    pipe.reset()
+    again = [pipe.process(f) for f in frames]
+    for a, b in zip(ests, again):
+        assert np.array_equal(a.instance_mask, b.instance_mask)
+    with pytest.raises(InputError):
+        pipe.process(RGBDFrame(np.zeros((48, 48), np.uint8), np.zeros((48, 48), np.float32), frames[0].camera, None))
+    with pytest.raises(InputError):
+        pipe.process(RGBDFrame(np.zeros((48, 48, 3), np.float32), np.zeros((48, 48), np.float32), frames[0].camera, None))
+
+
+def test_labels_from_output_uses_track_ids():
+    model = Apex(get_preset("test")).eval()
+    v, _ = _frames(32, 2)
+    x = torch.from_numpy(v.rgb).permute(0, 3, 1, 2).float()[None] / 255.0
+    out = model.infer(x)[0]
+    comp, track = labels_from_output(out)
+    assert comp.shape == track.shape == (1, 32, 32)
+    present_ids = set(out.ids[0][out.ids[0] > 0].tolist())
+    assert set(torch.unique(track).tolist()) - {0} <= present_ids
+
+
+def test_train_command_runs_and_resumes(tmp_path):
+    from workcell.cli.main import main
+
+    out = tmp_path / "run"
+    rc = main(["train", "apex", "--config", "test", "--synthetic", "4", "--out", str(out), "--iterations", "4", "--quiet"])
+    assert rc == 0 and (out / "last.pt").exists() and (out / "best.pt").exists()
+    ck = torch.load(out / "last.pt", weights_only=True)
+    assert ck["iteration"] == 4
+    rc = main(["train", "apex", "--config", "test", "--synthetic", "4", "--out", str(out), "--iterations", "6", "--resume", "--quiet"])
+    assert rc == 0
+    assert torch.load(out / "last.pt", weights_only=True)["iteration"] == 6
+    lines = (out / "log.jsonl").read_text().splitlines()
+    assert any('"val"' in line for line in lines)
+    load_model(out / "best.pt", preset="test")
+    assert math.isfinite(float(ck["best"]))
