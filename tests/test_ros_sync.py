@@ -1,0 +1,52 @@
+"""workcell.ros.sync: pairing colour, depth and camera_info by stamp (no DDS needed)."""
+
+from __future__ import annotations
+
+import pytest
+from sensor_msgs.msg import CameraInfo, Image
+
+from workcell.ros.conversions import ns_to_stamp
+from workcell.ros.sync import StampSynchronizer
+
+
+def _img(ns: int) -> Image:
+    m = Image()
+    m.header.stamp = ns_to_stamp(ns)
+    return m
+
+
+def test_exact_pairs_in_any_arrival_order_and_counts_drops() -> None:
+    got: list[tuple] = []
+    s = StampSynchronizer(3, lambda *m: got.append(m), queue_size=3)
+    info = CameraInfo()
+    info.header.stamp = ns_to_stamp(100)
+    assert not s.add_msg(0, _img(100))
+    assert not s.add_msg(1, _img(100))
+    assert s.add_msg(2, info)
+    assert len(got) == 1 and got[0][2] is info
+    # depth of frame 200 is lost; frame 300 completes and 200's colour/info are dropped
+    s.add_msg(0, _img(200))
+    s.add_msg(2, _img(200))
+    s.add_msg(1, _img(300))
+    s.add_msg(0, _img(300))
+    assert s.add_msg(2, _img(300))
+    assert [m[0].header.stamp.nanosec for m in got] == [100, 300]
+    assert s.dropped == 2 and s.matched == 2 and s.pending() == [0, 0, 0]
+
+
+def test_queue_bound_and_slop() -> None:
+    got: list[tuple] = []
+    s = StampSynchronizer(2, lambda *m: got.append(m), queue_size=2)
+    for t in (1, 2, 3):
+        s.add(0, t, f"c{t}")
+    assert s.pending() == [2, 0] and s.dropped == 1
+    assert not s.add(1, 1, "d1")  # evicted already
+    assert s.add(1, 3, "d3") and got[-1] == ("c3", "d3")
+    loose = StampSynchronizer(2, lambda *m: got.append(m), slop_ns=5)
+    loose.add(0, 100, "a")
+    assert not loose.add(1, 110, "far")
+    assert loose.add(1, 104, "near") and got[-1] == ("a", "near")
+    with pytest.raises(ValueError):
+        StampSynchronizer(0, print)
+    with pytest.raises(IndexError):
+        loose.add(5, 0, None)
