@@ -7,7 +7,6 @@
   that publishes them on /diagnostics at 1 Hz.
 - ``sync``: pair colour / depth / camera_info by stamp (message_filters is not in the wheels).
 - ``runner``: ``spin_node``, the ``main()`` of every node (clean Ctrl-C/SIGTERM, one-line errors).
-- ``tf_buffer``: a small TF buffer (tree composition, lookups by time) without tf2.
 - ``bench_transport``: ``workcell bench transport`` (640x480 RGB-D latency, SHM vs defaults).
 - ``tf_buffer``: a small TF buffer (tf2_ros is not in the wheels) fed from /tf and /tf_static;
   ``lookup(target, source, stamp_ns)`` composes the frame tree.
