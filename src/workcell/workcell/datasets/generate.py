@@ -56,6 +56,8 @@ class GenerateRequest:
     progress: bool = True
 
 
+RECYCLE_TASKS = 40  # chunks of 4 scenes a worker process does before it is replaced
+
 # --- worker side -----------------------------------------------------------------------------
 _STATE: dict[str, Any] = {}
 
@@ -177,7 +179,10 @@ def generate(req: GenerateRequest) -> dict[str, Any]:
                 _close_worker()
         else:
             ctx = mp.get_context("spawn")
-            with ctx.Pool(req.workers, initializer=_init_worker, initargs=(req.kind, cfg)) as pool:
+            # workers are replaced every RECYCLE_TASKS chunks: the simulator's memory grows by a few MB
+            # per reset (renderer textures), and a fresh process gives it back
+            with ctx.Pool(req.workers, initializer=_init_worker, initargs=(req.kind, cfg),
+                          maxtasksperchild=RECYCLE_TASKS) as pool:
                 for _, dt, size in pool.imap_unordered(_work, jobs, chunksize=4):
                     per_item.append(dt)
                     total_bytes += size
