@@ -32,7 +32,34 @@ before=$(ls /dev/shm 2>/dev/null | sort)
 echo "[test] ROS_DOMAIN_ID=$ROS_DOMAIN_ID"
 "$VENV/bin/python" -m pytest "$@"
 rc=$?
-# remove the Fast DDS shared-memory files this run created
+# Remove the Fast DDS shared-memory files that appeared during this run and that no live
+# process still maps or holds open (others may be running DDS on this machine right now:
+# their segments must stay).
 after=$(ls /dev/shm 2>/dev/null | sort)
-comm -13 <(echo "$before") <(echo "$after") | grep -E '^(fastrtps_|fast_datasharing|sem\.fastrtps_)' | while read -r f; do rm -f "/dev/shm/$f"; done
+comm -13 <(echo "$before") <(echo "$after") | grep -E '^(fastrtps_|fast_datasharing|sem\.fastrtps_)' \
+  | "$VENV/bin/python" -c '
+import os, sys
+names = [l.strip() for l in sys.stdin if l.strip()]
+used = set()
+for pid in filter(str.isdigit, os.listdir("/proc")):
+    try:
+        with open(f"/proc/{pid}/maps") as f:
+            used.update(l.split()[-1] for l in f if "/dev/shm/" in l)
+        for fd in os.listdir(f"/proc/{pid}/fd"):
+            try:
+                t = os.readlink(f"/proc/{pid}/fd/{fd}")
+            except OSError:
+                continue
+            if t.startswith("/dev/shm/"):
+                used.add(t)
+    except OSError:
+        continue
+for n in names:
+    p = "/dev/shm/" + n
+    if p not in used:
+        try:
+            os.unlink(p)
+        except OSError:
+            pass
+' || true
 exit $rc
