@@ -132,11 +132,12 @@ def grasp_geometry(obj: ObjectState) -> tuple[int, float, float, float]:
 class _Executor:
     """Moves the grasp frame along straight lines with IK at the control rate."""
 
-    def __init__(self, wc: Workcell, cfg: PickPlaceConfig, target_uid: int | None, on_step) -> None:
+    def __init__(self, wc: Workcell, cfg: PickPlaceConfig, target_uid: int | None, on_step, should_abort=None) -> None:
         self.wc, self.cfg, self.c = wc, cfg, wc.client
         self.robot = wc.robot
         self.target_uid = target_uid
         self.on_step = on_step
+        self.should_abort = should_abort
         p, _ = self.robot.link_pose(EE_LINK)
         self.pos = p
         self.yaw = 0.0
@@ -167,6 +168,9 @@ class _Executor:
             self.wc.steps += 1
             if self.on_step is not None:
                 self.on_step()
+        if self.should_abort is not None and self.should_abort():
+            self.should_abort = None  # abort once; the recovery motion runs to its end
+            raise _Abort(FailureReason.ABORTED, "aborted on request")
 
     def move(self, pos, yaw: float, speed: float, check: bool = True, hold_steps: int = 60) -> None:
         pos = np.asarray(pos, float)
@@ -237,11 +241,13 @@ def _find_body(wc: Workcell, pose: Pose) -> str | None:
 def pick_place(wc: Workcell, name: str | None, place_xy, place_yaw: float, *, pick_pose: Pose | None = None,
                size=None, feedback: Callable[[str, float], None] | None = None,
                on_step: Callable[[], None] | None = None, cfg: PickPlaceConfig | None = None,
-               dry_run: bool = False) -> PickPlaceResult:
+               dry_run: bool = False, should_abort: Callable[[], bool] | None = None) -> PickPlaceResult:
     """Pick-and-place in the workcell (see the module docstring). Takes ``wc.lock``.
 
     ``dry_run``: only plan (object, free target, hand clearance, IK reachability) and
-    return success=True with message "plan found" without moving anything."""
+    return success=True with message "plan found" without moving anything.
+    ``should_abort()`` is polled during the motion; when it returns True the object is
+    released where it is, the arm retreats and the result is ABORTED."""
     cfg = cfg or getattr(wc, "pick_place_config", None) or PickPlaceConfig()
     with wc.lock:
         t0 = wc.sim_time
@@ -347,7 +353,7 @@ def pick_place(wc: Workcell, name: str | None, place_xy, place_yaw: float, *, pi
         g, d = plan
         if dry_run:
             return PickPlaceResult(True, FailureReason.NONE, "plan found", object_name=name, phases=phases)
-        ex = _Executor(wc, cfg, uid, on_step)
+        ex = _Executor(wc, cfg, uid, on_step, should_abort)
         ex.yaw = g
         constraint = None
         failure = FailureReason.NONE

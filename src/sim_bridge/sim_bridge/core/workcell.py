@@ -426,7 +426,8 @@ class Workcell:
     # --- robot ----------------------------------------------------------------------------
     def pick_place(self, name: str | None = None, place_xy=(0.0, 0.0), place_yaw: float = 0.0, *,
                    pick_pose: Pose | None = None, size=None, feedback: Callable[[str, float], None] | None = None,
-                   on_step: Callable[[], None] | None = None, dry_run: bool = False):
+                   on_step: Callable[[], None] | None = None, dry_run: bool = False,
+                   should_abort: Callable[[], bool] | None = None):
         """Pick object ``name`` (or the object at ``pick_pose`` with box ``size``) and place
         it with its centre at ``place_xy`` and yaw ``place_yaw`` (world). Returns a
         PickPlaceResult; see sim_bridge.core.pickplace. ``feedback(phase, progress)`` is
@@ -435,4 +436,4 @@ class Workcell:
         from sim_bridge.core.pickplace import pick_place
 
         return pick_place(self, name, place_xy, place_yaw, pick_pose=pick_pose, size=size, feedback=feedback,
-                          on_step=on_step, dry_run=dry_run)
+                          on_step=on_step, dry_run=dry_run, should_abort=should_abort)

@@ -1,0 +1,19 @@
+# Parameters of the sim_bridge node (sim_bridge/runner.py BridgeConfig; `ros2 param describe`
+# gives each one's description). Standard ROS 2 parameter file.
+/**/sim_bridge:
+  ros__parameters:
+    rate_hz: 15.0              # camera frames per simulated second
+    joint_rate_hz: 30.0
+    resolution: "640x480"      # 640x480 | 424x240 | 320x240 | any WxH
+    camera_model: d435         # d435 | d415 intrinsics
+    camera_mount: stand        # stand | hand
+    camera_eye: [0.85, 0.0, 0.65]
+    camera_target: [0.0, 0.0, 0.0]
+    noise: true
+    seed: 0
+    scene_seed: 0
+    object_count: 3            # 0 = random 2-4
+    object_set: train          # train | heldout
+    real_time_factor: 1.0      # 0 = as fast as possible
+    renderer: auto             # auto | egl | tiny
+    publish_ground_truth: true

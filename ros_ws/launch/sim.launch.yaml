@@ -1,0 +1,48 @@
+# The simulated workcell: the sim_bridge node (pybullet Franka Panda + RealSense-like camera).
+#   workcell launch ros_ws/launch/sim.launch.yaml scene_seed:=3 resolution:=424x240
+#   ros2 launch ros_ws/launch/sim.launch.yaml          (on a ROS 2 Jazzy machine)
+# Parameters come from $(dirname)/../config/sim_bridge.yaml; the args below override them.
+launch:
+- arg:
+    name: scene_seed
+    default: "0"
+    description: "seed of the scene built at start"
+- arg:
+    name: object_count
+    default: "3"
+    description: "objects in the scene at start (0 = random 2-4)"
+- arg:
+    name: resolution
+    default: "640x480"
+    description: "camera resolution (640x480, 424x240, 320x240 or WxH)"
+- arg:
+    name: rate_hz
+    default: "15.0"
+    description: "camera frame rate in Hz"
+- arg:
+    name: real_time_factor
+    default: "1.0"
+    description: "simulated seconds per wall second (0 = as fast as possible)"
+- arg:
+    name: noise
+    default: "true"
+    description: "apply the depth and colour noise model"
+- node:
+    pkg: sim_bridge
+    exec: sim_bridge
+    name: sim_bridge
+    output: screen
+    param:
+    - from: "$(dirname)/../config/sim_bridge.yaml"
+    - name: scene_seed
+      value: "$(var scene_seed)"
+    - name: object_count
+      value: "$(var object_count)"
+    - name: resolution
+      value: "$(var resolution)"
+    - name: rate_hz
+      value: "$(var rate_hz)"
+    - name: real_time_factor
+      value: "$(var real_time_factor)"
+    - name: noise
+      value: "$(var noise)"
