@@ -102,3 +102,38 @@ def test_bad_requests_and_paths(tmp_path):
         generate(GenerateRequest("tabletop", tmp_path, "train", 1, seed_offset=999_999 + 1, progress=False))
     with pytest.raises(DatasetError):
         generate(GenerateRequest("tabletop", tmp_path, "train", 1, heldout=True, progress=False))
+
+
+def test_pairs_have_the_same_objects_in_new_places(tmp_path):
+    from workcell.datasets import pair_side
+
+    generate(
+        GenerateRequest(
+            "pairs", tmp_path, "test", 1, workers=1, overrides={"resolution": 32, "n_points": 16}, progress=False
+        )
+    )
+    s = load_split(tmp_path, "test")[0]
+    _check_keys(s, "pairs")
+    a, b = pair_side(s, "a"), pair_side(s, "b")
+    assert sorted(a["class_ids"]) == sorted(b["class_ids"])
+    pa = {c: p[:3] for c, p in zip(a["class_ids"], a["poses"])}
+    pb = {c: p[:3] for c, p in zip(b["class_ids"], b["poses"])}
+    assert max(np.linalg.norm(pa[c] - pb[c]) for c in pa) > 0.02  # moved
+
+
+def test_video3d_with_two_views(tmp_path):
+    generate(
+        GenerateRequest(
+            "video3d",
+            tmp_path,
+            "val",
+            1,
+            workers=1,
+            overrides={"resolution": 32, "n_frames": 3, "n_views": 2},
+            progress=False,
+        )
+    )
+    s = load_split(tmp_path, "val")[0]
+    assert s["rgb"].shape == (3, 2, 32, 32, 3) and s["K"].shape == (2, 3, 3) and s["T_world_camera"].shape == (2, 4, 4)
+    f = frame_from_sample(s, view=1, t=2)
+    assert np.allclose(f.T_world_camera, s["T_world_camera"][1])

@@ -200,7 +200,9 @@ def markdown_report(result: EvalResult, info: dict[str, Any], figs: dict[str, Pa
         f"- scored: {info['n_items']} {'videos' if result.kind in ('pushing', 'video3d') else 'scenes'}"
         f" of kind `{result.kind}`; generated {info['date_utc']} on {info.get('host', '?')}",
         "- thesis rows are the thesis's own figures on its own data; ours are measured by this command on "
-        "held-out simulated data (the test split) and are comparable in kind, not in data.",
+        "our simulated data and are comparable in kind, not in data.",
+        "- " + ("held-out data: the test split (seeds disjoint from training)." if info.get("split") in ("test", "bag")
+                else f"**split `{info.get('split')}` is not the test split: development figures, not results.**"),
         "",
     ]
     if result.kind == "tabletop":
