@@ -23,9 +23,10 @@ if mode in ("ignore_int", "ignore_all"):
 if mode == "ignore_all":
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
 print(f"ready {mode}", flush=True)
-if mode.startswith("exit"):
-    time.sleep(0.3)
-    sys.exit(int(mode[4:]))
+if mode.startswith("exit"):  # exit<code>@<seconds>
+    code, _, delay = mode[4:].partition("@")
+    time.sleep(float(delay or 0.3))
+    sys.exit(int(code))
 try:
     while True:
         time.sleep(0.05)
@@ -65,7 +66,7 @@ def test_logs_are_prefixed_and_on_exit_shutdown_sets_the_code(tmp_path: Path) ->
 
 
 def test_a_node_dying_unexpectedly_stops_the_launch_with_code_1(tmp_path: Path) -> None:
-    f = _launch_file(tmp_path, [("sleeper", "sleep", ""), ("ok", "exit0", ""), ("crasher", "exit2", "")])
+    f = _launch_file(tmp_path, [("sleeper", "sleep", ""), ("ok", "exit0@0.2", ""), ("crasher", "exit2@2.0", "")])
     with LaunchSession(f) as s:
         rc = s.wait(timeout=30)
     out = s.output

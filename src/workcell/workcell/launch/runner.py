@@ -57,12 +57,15 @@ def process_environment(p: NodeProcess) -> dict[str, str]:
     return env
 
 
-def _pdeathsig() -> None:  # runs in the child before exec
-    try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
+try:  # loaded here, in the parent: the child only calls prctl (no dlopen after fork)
+    _LIBC = ctypes.CDLL("libc.so.6", use_errno=True) if sys.platform.startswith("linux") else None
+except OSError:
+    _LIBC = None
+
+
+def _pdeathsig() -> None:  # runs in the child between fork and exec
+    if _LIBC is not None:
+        _LIBC.prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
 
 
 class _Proc:
@@ -75,7 +78,7 @@ class _Proc:
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             start_new_session=True,
-            preexec_fn=_pdeathsig if sys.platform.startswith("linux") else None,  # noqa: PLW1509
+            preexec_fn=_pdeathsig if _LIBC is not None else None,  # noqa: PLW1509
         )
         self.reader = threading.Thread(target=self._pump, daemon=True)
         self.reader.start()
@@ -84,11 +87,17 @@ class _Proc:
     def _pump(self) -> None:
         assert self.popen.stdout is not None
         prefix = f"[{self.spec.label}] "
+        broken = False
         for raw in iter(self.popen.stdout.readline, b""):
+            if broken:  # keep draining, or the child blocks on a full pipe
+                continue
             line = raw.decode("utf-8", "replace").rstrip("\n")
             with self.lock:
-                self.out.write(prefix + line + "\n")
-                self.out.flush()
+                try:
+                    self.out.write(prefix + line + "\n")
+                    self.out.flush()
+                except (BrokenPipeError, ValueError, OSError):
+                    broken = True
 
     def signal(self, sig: int) -> None:
         if self.popen.poll() is None:
@@ -112,8 +121,11 @@ class Launcher:
 
     def log(self, text: str) -> None:
         with self.lock:
-            self.out.write(f"[launch] {text}\n")
-            self.out.flush()
+            try:
+                self.out.write(f"[launch] {text}\n")
+                self.out.flush()
+            except (BrokenPipeError, ValueError, OSError):
+                pass  # our stdout is gone (e.g. `| head`): keep supervising
 
     def request_stop(self, reason: str) -> None:
         if not self.stop_requested.is_set():
