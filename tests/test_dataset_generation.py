@@ -137,3 +137,19 @@ def test_video3d_with_two_views(tmp_path):
     assert s["rgb"].shape == (3, 2, 32, 32, 3) and s["K"].shape == (2, 3, 3) and s["T_world_camera"].shape == (2, 4, 4)
     f = frame_from_sample(s, view=1, t=2)
     assert np.allclose(f.T_world_camera, s["T_world_camera"][1])
+
+
+def test_info_and_bench_read_the_recorded_timings(tabletop, tmp_path, capsys):
+    from workcell.cli.main import main
+
+    out, _ = tabletop
+    assert main(["dataset", "info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "kind=tabletop" in text and "test: 2/2 files" in text and "done=True" in text
+    assert main(["bench", "dataset", "--from", str(out), "--split", "test", "-o", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "dataset_generation.json").read_text())
+    r = doc["results"][0]
+    assert r["kind"] == "tabletop" and r["scenes_timed"] == 2 and r["s_per_scene_wall"] > 0
+    assert r["projected_2000_s"] == pytest.approx(2000 * r["s_per_scene_wall"], rel=0.01)
+    assert (tmp_path / "dataset_generation.md").read_text().startswith("# Dataset generation time")
+    assert main(["dataset", "info", str(tmp_path)]) == 1  # not a dataset: one-line error, exit 1
