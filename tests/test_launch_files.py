@@ -20,6 +20,7 @@ from workcell.launch.runner import resolve_commands
 
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH_FILES = sorted((REPO / "ros_ws" / "launch").glob("*.launch.yaml"))
+XML_LAUNCH_FILES = sorted((REPO / "ros_ws" / "launch").glob("*.launch.xml"))
 CONFIG_FILES = sorted((REPO / "ros_ws" / "config").glob("*.yaml"))
 
 # substitutions and entities of launch / launch_ros (Jazzy) that we also implement
@@ -61,6 +62,14 @@ def test_launch_file_loads_and_resolves(path: Path) -> None:
         for entry in spec.ros_params:
             if entry[0] == "file":
                 assert Path(entry[1]).is_file()
+
+
+@pytest.mark.parametrize("path", XML_LAUNCH_FILES, ids=[p.name for p in XML_LAUNCH_FILES])
+def test_xml_launch_file_loads_and_resolves(path: Path) -> None:
+    plan = load_launch(path, {})
+    assert plan.processes, f"{path.name} starts nothing"
+    for spec, argv in resolve_commands(plan):
+        assert Path(argv[0]).exists(), f"{spec.label}: {argv[0]}"
 
 
 @pytest.mark.parametrize("path", CONFIG_FILES, ids=[p.name for p in CONFIG_FILES])

@@ -194,3 +194,60 @@ def test_bad_param_file_and_cli_args(tmp_path: Path) -> None:
         parse_cli_args(["a=1"])
     ok = _write(tmp_path, "ok.launch.yaml", "launch:\n- arg: {name: a, default: '1'}\n")
     assert "not declared" in load_launch(ok, {"zzz": "1"}).warnings[0]
+
+
+def test_xml_launch_files_give_the_same_plan_as_yaml(tmp_path: Path) -> None:
+    _write(tmp_path, "config/p.yaml", "/**:\n  ros__parameters:\n    width: 64\n")
+    _write(tmp_path, "child.launch.xml", '<launch><arg name="who" default="n"/>'
+                                         '<node pkg="workcell" exec="probe_listener" name="$(var who)"/></launch>')
+    y = _write(tmp_path, "a.launch.yaml", """
+launch:
+- arg: {name: rate, default: "10.0", description: publish rate}
+- node:
+    pkg: workcell
+    exec: probe_talker
+    name: talker
+    namespace: /probe
+    on_exit: shutdown
+    param:
+    - {from: $(dirname)/config/p.yaml}
+    - {name: rate_hz, value: $(var rate)}
+    - {name: sizes, value: [1, 2]}
+    - {name: grid, param: [{name: enabled, value: "true"}]}
+    remap: [{from: image, to: camera/image_raw}]
+    env: [{name: FOO, value: bar}]
+- group:
+    scoped: false
+    children:
+    - push-ros-namespace: {namespace: sim}
+    - include: {file: $(dirname)/child.launch.xml, arg: [{name: who, value: alice}]}
+""")
+    x = _write(tmp_path, "a.launch.xml", """<launch>
+  <arg name="rate" default="10.0" description="publish rate"/>
+  <node pkg="workcell" exec="probe_talker" name="talker" namespace="/probe" on_exit="shutdown">
+    <param from="$(dirname)/config/p.yaml"/>
+    <param name="rate_hz" value="$(var rate)"/>
+    <param name="sizes" value="1,2" value-sep=","/>
+    <param name="grid"><param name="enabled" value="true"/></param>
+    <remap from="image" to="camera/image_raw"/>
+    <env name="FOO" value="bar"/>
+  </node>
+  <group scoped="false">
+    <push-ros-namespace namespace="sim"/>
+    <include file="$(dirname)/child.launch.xml"><arg name="who" value="alice"/></include>
+  </group>
+</launch>
+""")
+    py, px = load_launch(y, {"rate": "5.5"}, find_prefix=_prefix), load_launch(x, {"rate": "5.5"}, find_prefix=_prefix)
+    assert [p.command(["exe"]) for p in py.processes] == [p.command(["exe"]) for p in px.processes]
+    assert [(p.label, p.env, p.on_exit) for p in py.processes] == [(p.label, p.env, p.on_exit) for p in px.processes]
+    assert py.processes[1].label == "sim/alice"
+    assert "-p" in py.processes[0].command(["exe"]) and "sizes:=[1, 2]" in py.processes[0].command(["exe"])
+    bad = _write(tmp_path, "bad.launch.xml", "<launch><node pkg='a' exec='b'><frob/></node></launch>")
+    with pytest.raises(ConfigError, match="cannot contain <frob>"):
+        load_launch(bad, {}, find_prefix=_prefix)
+    broken = _write(tmp_path, "broken.launch.xml", "<launch><node></launch>")
+    with pytest.raises(ConfigError, match="not valid XML"):
+        load_launch(broken, {}, find_prefix=_prefix)
+    with pytest.raises(ConfigError, match="Python launch files"):
+        load_launch(_write(tmp_path, "x.launch.py", "print(1)\n"), {}, find_prefix=_prefix)

@@ -1,4 +1,4 @@
-"""Start the nodes of a ROS 2 YAML launch file as separate processes (like `ros2 launch`).
+"""Start the nodes of a ROS 2 YAML (or XML) launch file as separate processes (like `ros2 launch`).
 
 Each node runs as its own process with its name, namespace, parameters (-p and
 --params-file) and remappings passed as --ros-args; its output is streamed prefixed
@@ -26,7 +26,7 @@ from workcell.launch.loader import load_launch, parse_cli_args
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.add_argument("target", nargs="+", metavar="FILE | PACKAGE FILE",
-                        help="a .launch.yaml path, or a package and a launch file in its share directory, "
+                        help="a .launch.yaml (or .launch.xml) path, or a package and a launch file in its share directory, "
                              "followed by launch arguments name:=value")
     parser.add_argument("--print", action="store_true", dest="print_only",
                         help="print the resolved command of every process and exit")

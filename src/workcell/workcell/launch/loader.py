@@ -221,6 +221,12 @@ class _Loader:
             raise ConfigError(f"launch file {path} does not exist")
         if path in self.stack:
             raise ConfigError(f"launch file {path} includes itself (via {' -> '.join(p.name for p in self.stack)})")
+        if path.suffix == ".xml":
+            from workcell.launch.xml_format import read_xml_entities
+
+            return read_xml_entities(path)
+        if path.suffix == ".py":
+            raise ConfigError(f"{path.name}: Python launch files need ros2launch; use the YAML (or XML) format")
         try:
             data = yaml.safe_load(path.read_text())
         except yaml.YAMLError as exc:
@@ -307,8 +313,8 @@ class _Loader:
         target = Path(self.sub(body.get("file"), scope, f"{where} file"))
         if not target.is_absolute():
             target = path.parent / target
-        if not target.name.endswith((".yaml", ".yml")):
-            raise ConfigError(f"{where}: only YAML launch files can be included here, not {target.name}")
+        if not target.name.endswith((".yaml", ".yml", ".xml")):
+            raise ConfigError(f"{where}: only YAML or XML launch files can be included here, not {target.name}")
         inner = scope.child(filename=target.resolve(), scoped=True)
         for a in body.get("arg") or []:
             if not isinstance(a, dict) or "name" not in a or "value" not in a:
