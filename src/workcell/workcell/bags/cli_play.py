@@ -23,6 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--qos-override", default="", metavar="FILE",
                         help="YAML of topic: {reliability, durability, history, depth} overrides")
     parser.add_argument("--delay", type=float, default=0.5, help="seconds to wait for discovery before playing")
+    parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
+                        help="first wait up to S seconds until every topic has a subscriber (then --delay)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
         clock_hz=args.clock_hz,
         qos_override_file=args.qos_override,
         delay_s=args.delay,
+        wait_for_subscribers_s=args.wait_for_subscribers,
     )
     cfg.validate()
     with BagReader(args.bag) as bag:  # bad input fails here, before any ROS start-up

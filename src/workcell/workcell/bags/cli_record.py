@@ -12,7 +12,6 @@ Ctrl-C / SIGTERM (or after --duration). A bag whose recorder was killed is rebui
 from __future__ import annotations
 
 import argparse
-import time
 
 from workcell.bags.recorder_node import RecorderConfig
 
@@ -61,15 +60,24 @@ def run(args: argparse.Namespace) -> int:
     node = None
     try:
         node = RecorderNode(cfg)
+        if args.duration > 0:
+            def stop() -> None:
+                raise _DurationReached
+
+            node.create_timer(args.duration, stop)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        deadline = time.monotonic() + args.duration if args.duration > 0 else None
-        while rclpy.ok() and (deadline is None or time.monotonic() < deadline):
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        # spin(), not a spin_once() loop: rclpy's spin_once keeps a stale wait set and does
+        # not see subscriptions created later from a timer (measured: nothing received)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException, _DurationReached):
         pass
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+class _DurationReached(Exception):
+    """Raised by the --duration timer to end the spin."""

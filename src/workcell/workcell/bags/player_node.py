@@ -50,8 +50,10 @@ class PlayerConfig:
     """/clock rate while waiting between messages."""
     qos_override_file: str = ""
     """YAML file of per-topic QoS overrides."""
+    wait_for_subscribers_s: float = 0.0
+    """First wait up to this long until every topic has a subscriber (0: don't wait)."""
     delay_s: float = 0.5
-    """Wait this long after creating the publishers (discovery) before the first message."""
+    """Then wait this long (discovery) before the first message."""
     ack_timeout_s: float = 5.0
     """With rate 0: longest wait for subscribers to acknowledge a reliable message."""
 
@@ -115,7 +117,7 @@ class PlayerNode(Node):
             msg.clock.sec, msg.clock.nanosec = bag_ns // 1_000_000_000, bag_ns % 1_000_000_000
             self.clock_pub.publish(msg)
 
-    def _wait_until(self, target: float, bag_at: Any) -> None:
+    def _wait_until(self, target: float, bag_at: Any, next_ns: int) -> None:
         step = 1.0 / self.config.clock_hz
         while True:
             now = time.monotonic()
@@ -123,14 +125,17 @@ class PlayerNode(Node):
                 return
             time.sleep(min(step, target - now))
             if self.clock_pub is not None:
-                self._publish_clock(bag_at(time.monotonic()))
+                self._publish_clock(min(bag_at(time.monotonic()), next_ns))  # never ahead of the bag
 
     def play(self, should_stop: Any = lambda: False) -> dict[str, int]:
         """Play the bag (once, or until stopped with ``loop``). Returns counts per topic."""
         cfg = self.config
         first, _ = self.reader.time_range()
         start_ns = first + int(cfg.start_s * 1e9)
-        time.sleep(cfg.delay_s)
+        deadline = time.monotonic() + cfg.wait_for_subscribers_s
+        while time.monotonic() < deadline and any(p.get_subscription_count() == 0 for p in self.publishers_.values()):
+            time.sleep(0.05)
+        time.sleep(cfg.delay_s)  # the subscriber side may match a moment after we see it
         from rclpy.duration import Duration
 
         ack_timeout = Duration(seconds=cfg.ack_timeout_s)
@@ -145,7 +150,7 @@ class PlayerNode(Node):
                     def bag_at(now: float, _t0: float = t0) -> int:
                         return start_ns + int((now - _t0) * cfg.rate * 1e9)
 
-                    self._wait_until(target, bag_at)
+                    self._wait_until(target, bag_at, m.log_time_ns)
                 self._publish_clock(m.log_time_ns)
                 pub = self.publishers_[m.topic]
                 pub.publish(m.data)
