@@ -113,6 +113,17 @@ def test_children_die_with_a_killed_launcher(tmp_path: Path) -> None:
         s.close()
 
 
+def test_respawn_restarts_a_process_that_ends(tmp_path: Path) -> None:
+    f = _launch_file(tmp_path, [("phoenix", "exit4@0.1", ", respawn: true, respawn_delay: 0.2")])
+    with LaunchSession(f) as s:
+        s.wait_for(lambda: s.output.count("[phoenix] ready") >= 3, timeout=60)
+        rc = s.stop()
+    assert rc == 0, s.output
+    assert "phoenix ended (exit code 4); respawning in 0.2 s" in s.output
+    assert "(pid" in s.output and "respawned)" in s.output
+    assert "died unexpectedly" not in s.output
+
+
 def test_unknown_executable_fails_before_starting_anything(tmp_path: Path) -> None:
     f = tmp_path / "u.launch.yaml"
     f.write_text("launch:\n- node: {pkg: workcell, exec: no_such_exe}\n- node: {pkg: no_such_pkg, exec: x}\n")

@@ -34,8 +34,8 @@ format is the one ``ros2 launch`` reads from ``*.launch.yaml`` (launch_yaml + la
     - set_parameter: {name: use_sim_time, value: true}   # for the nodes that follow
     - executable: {cmd: "echo hi", name: hello}
 
-Every entity may carry ``if:`` / ``unless:``. Node attributes that ``ros2 launch`` accepts but
-we do not act on (``respawn``, ``respawn_delay``) are kept with a warning.
+Every entity may carry ``if:`` / ``unless:``. ``respawn: true`` (with ``respawn_delay`` in
+seconds) restarts a node or executable that ends while the launch is not stopping.
 """
 
 from __future__ import annotations
@@ -85,6 +85,8 @@ class NodeProcess:
     launch_prefix: list[str] = field(default_factory=list)
     output: str = "screen"
     on_exit: str = ""  # "shutdown": stop the launch when this process ends
+    respawn: bool = False  # restart when it ends on its own
+    respawn_delay_s: float = 0.0
     cmd: list[str] = field(default_factory=list)  # for `executable:` entities
     label: str = ""
     source: str = ""
@@ -366,9 +368,6 @@ class _Loader:
         for k in body:
             if k not in known:
                 raise ConfigError(f"{where}: unknown node attribute {k!r} (known: {', '.join(sorted(known))})")
-        for k in ("respawn", "respawn_delay"):
-            if k in body:
-                self.warnings.append(f"{where}: '{k}' is accepted but not acted on by workcell launch")
         pkg = self.sub(body.get("pkg"), scope, f"{where} pkg")
         exe = self.sub(body.get("exec"), scope, f"{where} exec")
         name = self.sub(body["name"], scope, where) if "name" in body else ""
@@ -393,6 +392,7 @@ class _Loader:
             output=self.sub(body.get("output", "screen"), scope, where),
             on_exit=self.on_exit(body, scope, where),
             source=str(path),
+            **self.respawn(body, scope, where),
         )
         proc.label = (ns.strip("/") + "/" if ns.strip("/") else "") + (name or exe)
         self.processes.append(proc)
@@ -410,7 +410,7 @@ class _Loader:
                         unset_env=list(scope.unset_env),
                         launch_prefix=shlex.split(self.sub(body["launch-prefix"], scope, where)) if "launch-prefix" in body else [],
                         output=self.sub(body.get("output", "screen"), scope, where),
-                        on_exit=self.on_exit(body, scope, where), source=str(path))
+                        on_exit=self.on_exit(body, scope, where), source=str(path), **self.respawn(body, scope, where))
         )
 
     def env_list(self, entries: Any, scope: _Scope, where: str) -> dict[str, str]:
@@ -420,6 +420,16 @@ class _Loader:
                 raise ConfigError(f"{where}: env entries need name and value, got {e!r}")
             out[self.sub(e["name"], scope, where)] = self.sub(e["value"], scope, where)
         return out
+
+    def respawn(self, body: dict, scope: _Scope, where: str) -> dict[str, Any]:
+        on = self.sub(body.get("respawn", False), scope, where).strip().lower() in ("true", "1", "yes")
+        try:
+            delay = float(self.sub(body.get("respawn_delay", 0.0), scope, where))
+        except ValueError:
+            raise ConfigError(f"{where}: respawn_delay must be a number of seconds") from None
+        if delay < 0:
+            raise ConfigError(f"{where}: respawn_delay must be >= 0")
+        return {"respawn": on, "respawn_delay_s": delay}
 
     def on_exit(self, body: dict, scope: _Scope, where: str) -> str:
         if "on_exit" not in body:

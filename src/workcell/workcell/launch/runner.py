@@ -8,7 +8,8 @@
 - Ctrl-C / SIGTERM to the launcher: SIGINT to every node, then SIGTERM after
   ``sigint_timeout_s``, then SIGKILL after ``sigterm_timeout_s``;
 - a node that exits non-zero on its own stops the launch, and the exit code is 1; a node
-  with ``on_exit: shutdown`` stops the launch when it ends, and the exit code is its own.
+  with ``on_exit: shutdown`` stops the launch when it ends, and the exit code is its own;
+  a node with ``respawn: true`` is started again (after ``respawn_delay``) instead.
 """
 
 from __future__ import annotations
@@ -117,6 +118,7 @@ class Launcher:
         self.lock = threading.Lock()
         self.procs: list[_Proc] = []
         self.stop_requested = threading.Event()
+        self._respawn_at: dict[int, float] = {}  # id(_Proc) -> monotonic time of its restart
         self.stop_reason = ""
 
     def log(self, text: str) -> None:
@@ -182,6 +184,10 @@ class Launcher:
                 if p.reported:
                     continue
                 p.reported = True
+                if p.spec.respawn and p.spec.on_exit != "shutdown":
+                    self.log(f"{p.spec.label} ended ({_describe_rc(rc)}); respawning in {p.spec.respawn_delay_s:g} s")
+                    self._respawn_at[id(p)] = time.monotonic() + p.spec.respawn_delay_s
+                    continue
                 if p.spec.on_exit == "shutdown":
                     self.log(f"{p.spec.label} exited with code {rc} (on_exit: shutdown)")
                     code = rc if rc >= 0 else 128 - rc
@@ -192,7 +198,21 @@ class Launcher:
                     self.request_stop(f"{p.spec.label} died")
                 else:
                     self.log(f"{p.spec.label} finished (exit code 0)")
-            if alive == 0 and not self.stop_requested.is_set():
+            now = time.monotonic()
+            for i, p in enumerate(self.procs):
+                due = self._respawn_at.get(id(p))
+                if due is not None and now >= due and not self.stop_requested.is_set():
+                    del self._respawn_at[id(p)]
+                    try:
+                        self.procs[i] = _Proc(p.spec, p.argv, self.out, self.lock)
+                    except OSError as exc:
+                        self.log(f"cannot respawn {p.spec.label}: {exc.strerror}")
+                        code = 1
+                        self.request_stop(f"{p.spec.label} failed to respawn")
+                        break
+                    self.log(f"started {p.spec.label} (pid {self.procs[i].popen.pid}, respawned)")
+            alive = sum(p.popen.poll() is None for p in self.procs) + len(self._respawn_at)
+            if alive == 0 and all(p.reported for p in self.procs) and not self.stop_requested.is_set():
                 self.request_stop("all processes ended")
                 break
             time.sleep(self.config.poll_s)
