@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from rearrange_planner.config import MatchConfig, PlannerConfig, ToleranceConfig, WorkspaceConfig
+from rearrange_planner.config import HandConfig, MatchConfig, PlannerConfig, ToleranceConfig, WorkspaceConfig
 from rearrange_planner.core import Rearranger
 from rearrange_planner.matching import assign, match_objects
 from rearrange_planner.policy import (
@@ -19,6 +19,7 @@ from rearrange_planner.policy import (
     blockers_of,
     buffer_candidates,
     decide,
+    pick_blockers,
     place_yaw,
     rectangle_corners,
     rectangles_overlap,
@@ -28,7 +29,9 @@ from rearrange_planner.records import ActionKind, Goal, Observation, PickPlaceOu
 from workcell.errors import ConfigError, InputError
 from workcell.geometry import yaw_of_quaternion
 
-WS = WorkspaceConfig(x_min=0.3, x_max=0.7, y_min=-0.3, y_max=0.3)
+WS = WorkspaceConfig(x_min=0.3, x_max=0.7, y_min=-0.3, y_max=0.3, robot_base_xy=(0.0, 0.0), reach_min_m=0.0,
+                     reach_max_m=2.0, buffer_band_m=0.06)
+NO_HAND = HandConfig(enabled=False)  # footprint-only tests of the policy logic
 
 
 def obj(name: str, x: float, y: float, yaw: float = 0.0, latent=None, ext=(0.06, 0.06), period=math.pi) -> SceneObject:
@@ -108,6 +111,10 @@ def test_buffer_places_lie_on_the_workspace_edge():
     on_edge = (np.isclose(pts[:, 0], WS.x_min + band) | np.isclose(pts[:, 0], WS.x_max - band)
                | np.isclose(pts[:, 1], WS.y_min + band) | np.isclose(pts[:, 1], WS.y_max - band))
     assert on_edge.all()
+    # the reach band keeps only places the arm can reach
+    ws = WorkspaceConfig()
+    r = np.linalg.norm(buffer_candidates(ws) - np.array(ws.robot_base_xy), axis=1)
+    assert len(r) > 8 and r.min() >= ws.reach_min_m and r.max() <= ws.reach_max_m
 
 
 # --- policy -----------------------------------------------------------------------------------
@@ -125,7 +132,7 @@ def test_free_goal_is_placed_directly():
     e = np.eye(4)
     current = [obj("a", 0.4, 0.1, latent=e[0])]
     goal = [obj("A", 0.6, -0.1, yaw=0.3, latent=e[0])]
-    cfg = PlannerConfig(workspace=WS)
+    cfg = PlannerConfig(hand=NO_HAND, workspace=WS)
     act = decide(current, goal, match_objects(current, goal, cfg.match), PolicyState(), cfg)
     assert act.kind is ActionKind.PLACE and act.current == 0 and act.goal == 0
     np.testing.assert_allclose(act.place_xy, [0.6, -0.1])
@@ -134,7 +141,7 @@ def test_free_goal_is_placed_directly():
 
 def test_all_goals_blocked_moves_a_blocker_to_a_free_buffer_place():
     current, goal = swap_scene()
-    cfg = PlannerConfig(workspace=WS)
+    cfg = PlannerConfig(hand=NO_HAND, workspace=WS)
     match = match_objects(current, goal, cfg.match)
     assert blockers_of(0, goal[0].xy, 0.0, current, WS.clearance_m) == [1]
     act = decide(current, goal, match, PolicyState(), cfg)
@@ -175,7 +182,7 @@ def test_swap_episode_uses_the_buffer_then_finishes():
     current, goal = swap_scene()
     world = ToyWorld(current)
     steps = []
-    res = Rearranger(world, world, PlannerConfig(workspace=WS)).run(Goal(goal), on_step=steps.append)
+    res = Rearranger(world, world, PlannerConfig(hand=NO_HAND, workspace=WS)).run(Goal(goal), on_step=steps.append)
     assert res.status == "done", res.message
     assert [s.action.kind for s in res.steps] == [ActionKind.BUFFER, ActionKind.PLACE, ActionKind.PLACE]
     assert len(steps) == 3 and sorted(res.placed) == ["A", "B"]
@@ -191,7 +198,7 @@ def test_retries_are_bounded_and_the_episode_ends_stuck():
     current = [obj("a", 0.4, 0.1, latent=e[0]), obj("b", 0.4, -0.1, latent=e[1])]
     goal = [obj("A", 0.6, 0.1, latent=e[0]), obj("B", 0.6, -0.1, latent=e[1])]
     world = ToyWorld(current, fail_ids=("a",))
-    cfg = PlannerConfig(workspace=WS, max_retries=2, max_steps=20)
+    cfg = PlannerConfig(hand=NO_HAND, workspace=WS, max_retries=2, max_steps=20)
     res = Rearranger(world, world, cfg).run(Goal(goal))
     assert world.calls.count("a") == cfg.max_retries + 1  # first attempt + 2 retries
     assert res.given_up == ["A"] and res.placed == ["B"]
@@ -203,7 +210,7 @@ def test_step_budget_ends_the_episode():
     current = [obj(f"o{i}", 0.4, -0.2 + 0.1 * i, latent=e[i]) for i in range(3)]
     goal = [obj(f"G{i}", 0.6, -0.2 + 0.1 * i, latent=e[i]) for i in range(3)]
     world = ToyWorld(current)
-    res = Rearranger(world, world, PlannerConfig(workspace=WS, max_steps=2)).run(Goal(goal))
+    res = Rearranger(world, world, PlannerConfig(hand=NO_HAND, workspace=WS, max_steps=2)).run(Goal(goal))
     assert res.status == "budget" and len(res.steps) == 2 and len(res.placed) == 2
 
 
@@ -212,5 +219,24 @@ def test_object_at_goal_within_tolerance_is_left_alone():
     current = [obj("a", 0.5, 0.0, yaw=0.05, latent=e[0])]
     goal = [obj("A", 0.51, 0.0, yaw=0.0, latent=e[0])]
     world = ToyWorld(current)
-    res = Rearranger(world, world, PlannerConfig(workspace=WS, tolerance=ToleranceConfig(position_m=0.02))).run(Goal(goal))
+    res = Rearranger(world, world, PlannerConfig(hand=NO_HAND, workspace=WS, tolerance=ToleranceConfig(position_m=0.02))).run(Goal(goal))
     assert res.status == "done" and res.steps == [] and world.calls == []
+
+
+def test_a_neighbour_in_the_way_of_the_hand_is_moved_to_the_buffer_first():
+    e = np.eye(4)
+    # a narrow box (fingers close along x, the hand body spans +-0.11 m along x) with a tall can
+    # 0.09 m away along x: the footprints are apart, but the hand cannot come down on the box
+    box = obj("box", 0.50, 0.0, yaw=0.0, latent=e[0], ext=(0.035, 0.11))
+    can = obj("can", 0.59, 0.0, latent=e[1], ext=(0.066, 0.066), period=0.0)
+    cfg = PlannerConfig(workspace=WS)
+    current = [box, can]
+    assert pick_blockers(0, current, cfg) == [1]
+    assert pick_blockers(0, current, PlannerConfig(hand=NO_HAND, workspace=WS)) == []
+    goal = [obj("BOX", 0.40, -0.2, latent=e[0], ext=(0.035, 0.11)), obj("CAN", 0.59, 0.0, latent=e[1], period=0.0)]
+    act = decide(current, goal, match_objects(current, goal, cfg.match), PolicyState(), cfg)
+    # the can is at its goal, so it is moved only because it blocks the box's pick
+    assert act.kind is ActionKind.BUFFER and act.current == 1
+    world = ToyWorld(current)
+    res = Rearranger(world, world, cfg).run(Goal(goal))
+    assert res.status == "done" and [s.object_id for s in res.steps] == ["can", "box", "can"]

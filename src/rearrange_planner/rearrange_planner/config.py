@@ -64,28 +64,63 @@ class ToleranceConfig:
 
 @dataclass(frozen=True)
 class WorkspaceConfig:
-    """The table region the planner may use, in `world` (metres).
+    """Where the planner may put objects out of the way, in `world` (metres).
 
-    x_min..y_max: the part of the table top the robot can reach and place on.
+    x_min..y_max: a rectangle around the region the scenes use; buffer places lie on its
+        edges, ``buffer_band_m`` inside (the default surrounds sim_bridge's object workspace
+        x [-0.18, 0.15], y [-0.25, 0.25], so a buffered object blocks no goal place).
+    robot_base_xy, reach_min_m, reach_max_m: a buffer place must lie in this planar distance
+        band from the robot base (the top-down grasp of the Panda at panda_link0 (-0.55, 0)
+        reaches about 0.36-0.75 m, measured with sim_bridge's pick_place dry runs; the default
+        keeps a margin for taller objects).
     clearance_m: extra free space required around an object's footprint when checking that a
-        place is free (gripper fingers and placement error).
-    buffer_band_m: buffer places lie this far inside the workspace edge (object centre).
+        place is free (placement error).
+    footprint: "circle" (disc of half the footprint diagonal: conservative, the test the
+        sim_bridge pick-and-place applies before it accepts a target) or "rectangle" (oriented box).
     buffer_spacing_m: spacing of the candidate buffer places along the edges.
     """
 
-    x_min: float = 0.30
-    x_max: float = 0.70
-    y_min: float = -0.30
-    y_max: float = 0.30
-    clearance_m: float = 0.015
-    buffer_band_m: float = 0.06
-    buffer_spacing_m: float = 0.05
+    x_min: float = -0.28
+    x_max: float = 0.20
+    y_min: float = -0.36
+    y_max: float = 0.36
+    robot_base_xy: tuple[float, float] = (-0.55, 0.0)
+    reach_min_m: float = 0.42
+    reach_max_m: float = 0.70
+    clearance_m: float = 0.005
+    footprint: str = "circle"
+    buffer_band_m: float = 0.0
+    buffer_spacing_m: float = 0.04
 
     def __post_init__(self) -> None:
         if not (self.x_max > self.x_min and self.y_max > self.y_min):
             raise ConfigError(f"workspace bounds are empty: x [{self.x_min}, {self.x_max}] y [{self.y_min}, {self.y_max}]")
-        if self.clearance_m < 0 or self.buffer_band_m <= 0 or self.buffer_spacing_m <= 0:
-            raise ConfigError("workspace clearance must be >= 0, buffer band and spacing > 0")
+        if self.footprint not in ("circle", "rectangle"):
+            raise ConfigError(f"footprint must be 'circle' or 'rectangle', got {self.footprint!r}")
+        if self.clearance_m < 0 or self.buffer_band_m < 0 or self.buffer_spacing_m <= 0:
+            raise ConfigError("workspace clearance and buffer band must be >= 0, buffer spacing > 0")
+        if not 0 <= self.reach_min_m < self.reach_max_m:
+            raise ConfigError("reach band must satisfy 0 <= reach_min_m < reach_max_m")
+
+
+@dataclass(frozen=True)
+class HandConfig:
+    """Room the open gripper needs around an object it picks or places (top-down grasp).
+
+    Defaults: the Panda hand as sim_bridge measures it from the URDF (fingers +-0.06 m along
+    the finger axis and +-0.015 m across, from the tips up 0.05 m; the hand body +-0.11 m x
+    +-0.04 m from 0.047 m above the tips) and its grasp depth (tips 0.035 m below the object
+    top, at most 60 % of its height). An object in that volume blocks the pick or the place.
+    enabled: False to check footprints only.
+    """
+
+    enabled: bool = True
+    fingers_half: tuple[float, float] = (0.06, 0.015)
+    hand_half: tuple[float, float] = (0.11, 0.04)
+    hand_above_tips: float = 0.047
+    grasp_depth: float = 0.035
+    margin: float = 0.008
+    symmetric_directions: int = 8  # grasp directions tried for objects whose yaw does not matter
 
 
 @dataclass(frozen=True)
@@ -97,14 +132,18 @@ class PlannerConfig:
     max_retries: failed attempts allowed per object before the planner gives up on it.
     max_moves_per_object: successful moves allowed per object (stops endless re-placing when
         perception noise keeps an object just outside the tolerance).
+    neighbour_radius_m: after a collision while picking or placing an object, the nearest other
+        object whose centre is within this distance is moved to the buffer before the retry.
     """
 
     match: MatchConfig = field(default_factory=MatchConfig)
     tolerance: ToleranceConfig = field(default_factory=ToleranceConfig)
     workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
+    hand: HandConfig = field(default_factory=HandConfig)
     max_steps: int = 0
     max_retries: int = 2
     max_moves_per_object: int = 3
+    neighbour_radius_m: float = 0.14
 
     def __post_init__(self) -> None:
         if self.max_steps < 0 or self.max_retries < 0 or self.max_moves_per_object < 1:

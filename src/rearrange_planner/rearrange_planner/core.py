@@ -21,7 +21,7 @@ import numpy as np
 
 from rearrange_planner.config import PlannerConfig
 from rearrange_planner.matching import match_objects
-from rearrange_planner.policy import PolicyState, decide, placed_goals
+from rearrange_planner.policy import PolicyState, decide, object_key, placed_goals
 from rearrange_planner.records import (
     ActionKind,
     EpisodeResult,
@@ -141,7 +141,7 @@ class Rearranger:
                 break
             step += 1
             cur = obs.objects[action.current]
-            key = goal.objects[action.goal].id if action.goal >= 0 else cur.id
+            key = object_key(action.current, obs.objects, goal.objects, match)
             request = PickPlaceRequest(
                 object_id=cur.id,
                 pick_pose=cur.pose,
@@ -153,20 +153,9 @@ class Rearranger:
                 outcome = self.robot(request)
             except WorkcellError as exc:
                 outcome = PickPlaceOutcome(success=False, failure="error", message=str(exc))
-            if outcome.success:
-                state.moves[key] = state.moves.get(key, 0) + 1
-                if action.kind is ActionKind.BUFFER:
-                    state.buffered.add(key)
-                else:
-                    state.buffered.discard(key)
-            else:
-                state.failures[key] = state.failures.get(key, 0) + 1
-                if action.kind is ActionKind.BUFFER:
-                    state.failed_buffer_places.setdefault(key, []).append(np.asarray(action.place_xy, float))
-                if state.failures[key] > cfg.max_retries:
-                    state.given_up.add(key)
-                    log.warning("giving up on %s after %d failed attempts (%s)", key, state.failures[key],
-                                outcome.failure or outcome.message)
+            if state.record(key, action.kind, outcome.success, outcome.failure, action.place_xy, cfg.max_retries):
+                log.warning("giving up on %s after %d failed attempts (%s)", key, state.failures[key],
+                            outcome.failure or outcome.message)
             rec = StepRecord(
                 step=step, action=action, object_id=cur.id,
                 goal_id=goal.objects[action.goal].id if action.goal >= 0 else "",

@@ -1,0 +1,214 @@
+"""The planner in-process against `sim_bridge.core` (no DDS): perception, robot and episodes.
+
+- `SimCamera`: a frame source rendering the simulated camera (noise on), keeping the last shot.
+- `oracle_perception`: the scripted oracle - ground-truth poses and identities (one-hot latents
+  by object name, true symmetry), the planner's upper bound.
+- `SimRobot`: the PickPlace interface on `Workcell.pick_place`, which grasps at the perceived
+  pick pose (so perception errors in the pick pose show up in the placement, as on a robot).
+- `run_episode`: goal layout -> goal frame -> start layout -> rearrange -> scored by ground truth.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rearrange_planner.config import PlannerConfig
+from rearrange_planner.core import PipelinePerception, Rearranger, goal_from_observation
+from rearrange_planner.records import (
+    EpisodeResult,
+    Goal,
+    Observation,
+    PickPlaceOutcome,
+    PickPlaceRequest,
+    SceneObject,
+    StepRecord,
+    wrap_angle,
+)
+from rearrange_planner.tasks import TaskSpec
+from workcell.errors import SimError
+from workcell.geometry import yaw_of_quaternion
+from workcell.metrics.rearrangement import TableExtent, rearrangement_errors
+from workcell.records import ObjectState, Symmetry
+
+
+def _state_yaw(obj: ObjectState) -> float:
+    return yaw_of_quaternion(obj.pose.quaternion)
+
+
+class SimCamera:
+    """Frame source: renders the workcell's camera; ``last`` is the last SimFrame (with ground truth)."""
+
+    def __init__(self, wc, noise: bool = True) -> None:  # noqa: ANN001 (sim_bridge.core.Workcell)
+        self.wc = wc
+        self.noise = noise
+        self.last = None
+
+    def __call__(self):  # noqa: ANN204 -> RGBDFrame
+        self.last = self.wc.render(noise=self.noise)
+        return self.last.frame
+
+
+def identity_latents(names: list[str]) -> dict[str, np.ndarray]:
+    """One-hot latent per object name (the oracle's perfect identities)."""
+    eye = np.eye(len(names), dtype=np.float32)
+    return {n: eye[i] for i, n in enumerate(sorted(names))}
+
+
+@dataclass
+class OraclePerception:
+    """Ground-truth poses and identities of the objects on the table (the scripted oracle)."""
+
+    wc: object
+    names: list[str]
+    camera: SimCamera | None = None  # when set, a frame is rendered too (for reports)
+
+    def __post_init__(self) -> None:
+        self.latents = identity_latents(self.names)
+
+    def observe(self) -> Observation:
+        frame = self.camera() if self.camera is not None else None
+        states = self.wc.objects()  # type: ignore[attr-defined]
+        objs = [SceneObject.from_state(s, self.latents[s.name]) for s in states if s.name in self.latents]
+        return Observation(objects=objs, frame=frame, stamp_ns=frame.stamp_ns if frame is not None else 0)
+
+
+def oracle_perception(wc, task: TaskSpec, camera: SimCamera | None = None) -> OraclePerception:  # noqa: ANN001
+    return OraclePerception(wc, list(task.objects), camera)
+
+
+@dataclass
+class SimRobot:
+    """PickPlace in-process on the simulator: ``Workcell.pick_place`` grasps at the *given* pick
+    pose (the object found there), turns it by (place yaw - pick yaw) and puts its centre at the
+    place position, exactly as the /sim_bridge/pick_place action does. An id naming a simulator
+    object (the oracle's) selects that object directly.
+    """
+
+    wc: object
+    log: list[dict] = field(default_factory=list)
+
+    def __call__(self, request: PickPlaceRequest) -> PickPlaceOutcome:
+        names = {s.name for s in self.wc.objects()}  # type: ignore[attr-defined]
+        name = request.object_id if request.object_id in names else None
+        xy = request.place_pose.position[:2]
+        yaw = yaw_of_quaternion(request.place_pose.quaternion)
+        t0 = time.perf_counter()
+        try:
+            res = self.wc.pick_place(name, place_xy=(float(xy[0]), float(xy[1])), place_yaw=float(yaw),  # type: ignore[attr-defined]
+                                     pick_pose=request.pick_pose, size=np.asarray(request.object_size, float))
+        except SimError as exc:
+            return PickPlaceOutcome(False, "invalid_goal", str(exc))
+        # a motion that ran to the end (released and retreated) but left the object off the driver's
+        # own tolerance is a completed move: the planner re-perceives and judges the placement itself
+        completed = bool(res.success) or "retreat" in res.phases
+        failure = "" if completed else res.failure.name.lower()
+        self.log.append({"object": res.object_name, "place_xy": [float(xy[0]), float(xy[1])], "place_yaw": float(yaw),
+                         "success": completed, "failure": failure, "message": res.message,
+                         "seconds": time.perf_counter() - t0})
+        return PickPlaceOutcome(completed, failure, str(res.message), res.final_pose)
+
+
+# --- episodes -----------------------------------------------------------------------------------
+
+
+@dataclass
+class ObjectScore:
+    """Ground-truth outcome of one object: distance to its goal (penalised if off the table), yaw error."""
+
+    name: str
+    goal_xy: np.ndarray
+    final_xy: np.ndarray
+    error_m: float
+    yaw_error_rad: float
+    on_table: bool
+    success: bool
+
+
+@dataclass
+class EpisodeScore:
+    task: str
+    seed: int
+    perception: str
+    result: EpisodeResult
+    objects: list[ObjectScore]
+    seconds: float
+    goal_shot: object = None  # SimFrame of the goal (for reports)
+    start_shot: object = None
+    final_shot: object = None
+    goal_observation: Observation | None = None
+
+    @property
+    def errors(self) -> np.ndarray:
+        return np.array([o.error_m for o in self.objects])
+
+
+def yaw_error_gt(a: ObjectState, b: ObjectState) -> float:
+    """Symmetry-aware yaw difference between two ground-truth poses of one object (radians)."""
+    sym = Symmetry(a.symmetry)
+    if sym in (Symmetry.Z, Symmetry.FULL):
+        return 0.0
+    return abs(wrap_angle(_state_yaw(a) - _state_yaw(b)))
+
+
+def score_objects(goal_states: list[ObjectState], final_states: list[ObjectState], table: TableExtent,
+                  position_tol_m: float, yaw_tol_rad: float) -> list[ObjectScore]:
+    final = {s.name: s for s in final_states}
+    out = []
+    for g in goal_states:
+        f = final.get(g.name)
+        fpos = np.asarray(f.pose.position, float) if f is not None else np.array([1e3, 1e3, -1e3])
+        err = float(rearrangement_errors(fpos[None], np.asarray(g.pose.position, float)[None], table)[0])
+        on = bool(table.on_table(fpos)[0])
+        yerr = yaw_error_gt(g, f) if f is not None else math.pi
+        out.append(ObjectScore(g.name, np.asarray(g.pose.position[:2]), fpos[:2], err, yerr, on,
+                               on and err <= position_tol_m and yerr <= yaw_tol_rad))
+    return out
+
+
+def table_extent(wc) -> TableExtent:  # noqa: ANN001
+    """The simulator's table top (centred on the world origin, SimConfig.table_size) for the metric."""
+    tx, ty = wc.cfg.table_size
+    return TableExtent(x_min=-tx / 2, x_max=tx / 2, y_min=-ty / 2, y_max=ty / 2, surface_z=0.0)
+
+
+PerceptionFactory = Callable[[object, TaskSpec, SimCamera], object]
+
+
+def run_episode(
+    wc, task: TaskSpec, seed: int, perception: str, config: PlannerConfig, pipeline: object | None = None,  # noqa: ANN001
+    on_step: Callable[[StepRecord], None] | None = None, keep_shots: bool = False,
+) -> EpisodeScore:
+    """One scenario of a task: build the goal layout, parse its frame as the goal, build the start layout
+    (same objects elsewhere), rearrange with the given perception ("oracle" or a pipeline), score by ground truth.
+    """
+    t0 = time.perf_counter()
+    goal_seed, start_seed = task.layout_seeds(seed)
+    camera = SimCamera(wc)
+    if perception == "oracle":
+        percept = oracle_perception(wc, task, camera if keep_shots else None)
+    else:
+        if pipeline is None:
+            raise SimError(f"perception {perception!r} needs a pipeline")
+        pipeline.reset()  # type: ignore[attr-defined]
+        percept = PipelinePerception(pipeline, camera, config.tolerance.square_ratio)
+    goal_states = wc.reset(seed=goal_seed, names=list(task.objects))
+    goal_obs = percept.observe()
+    goal_shot = camera.last
+    goal: Goal = goal_from_observation(goal_obs, source=f"sim seed {goal_seed}")
+    wc.reset(seed=start_seed, names=list(task.objects))
+    start_shot = camera() if keep_shots else None
+    if perception != "oracle":
+        pipeline.reset()  # type: ignore[attr-defined]
+    robot = SimRobot(wc)
+    result = Rearranger(percept, robot, config).run(goal, on_step=on_step)
+    final_states = wc.objects()
+    final_shot = camera() if keep_shots else None
+    scores = score_objects(goal_states, final_states, table_extent(wc), config.tolerance.position_m,
+                           config.tolerance.yaw_rad if config.tolerance.check_yaw else math.inf)
+    return EpisodeScore(task.name, seed, perception, result, scores, time.perf_counter() - t0,
+                        goal_shot if keep_shots else None, start_shot, final_shot, goal_obs if keep_shots else None)
