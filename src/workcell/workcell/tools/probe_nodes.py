@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from vision_msgs.msg import Detection3DArray
@@ -117,7 +118,19 @@ def _declare(node: Node, cfg_cls: type[ProbeConfig]) -> ProbeConfig:
     values = {}
     for name, default in asdict(defaults).items():
         desc = ParameterDescriptor(description=_DESCRIPTIONS[name], read_only=True)
-        values[name] = node.declare_parameter(name, default, desc).value
+        try:
+            value = node.declare_parameter(name, default, desc).value
+        except InvalidParameterTypeException as exc:
+            if not isinstance(default, float):
+                kind = {bool: "a bool", int: "an integer", str: "a string"}.get(type(default), type(default).__name__)
+                raise ConfigError(f"parameter {name!r} must be {kind}: {exc}") from None
+            # an integer given for a float parameter (rate_hz:=5) is fine; anything else is not
+            desc.dynamic_typing = True
+            value = node.declare_parameter(name, default, desc).value
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"parameter {name!r} must be a number, got {value!r}") from None
+            value = float(value)
+        values[name] = value
     cfg = cfg_cls(**values)
     cfg.validate()
     return cfg
