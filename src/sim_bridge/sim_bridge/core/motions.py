@@ -114,14 +114,24 @@ def push_episode(wc: Workcell, seed: int, cfg: PushConfig | None = None, n_objec
         yield wc.render(camera=camera, noise=cfg.noise)
 
 
-def random_target(wc: Workcell, name: str, rng: np.random.Generator, tries: int = 30) -> tuple[np.ndarray, float] | None:
-    """A free and reachable place target (xy, yaw) for object ``name``, or None."""
+def random_target(wc: Workcell, name: str, rng: np.random.Generator, tries: int = 30,
+                  why: list[str] | None = None) -> tuple[np.ndarray, float] | None:
+    """A free and reachable place target (xy, yaw) for object ``name``, or None (then the
+    last planner message is appended to ``why``). Gives up at once when the object itself
+    cannot be grasped (too wide, or a neighbour too close for the hand)."""
     xmin, xmax, ymin, ymax = wc.cfg.workspace
+    msg = "no tries"
     for _ in range(tries):
         xy = np.array([rng.uniform(xmin, xmax), rng.uniform(ymin, ymax)])
         yaw = float(rng.uniform(-np.pi, np.pi))
-        if wc.pick_place(name, place_xy=xy, place_yaw=yaw, dry_run=True).success:
+        res = wc.pick_place(name, place_xy=xy, place_yaw=yaw, dry_run=True)
+        if res.success:
             return xy, yaw
+        msg = res.message
+        if res.stage == "pick":
+            break
+    if why is not None:
+        why.append(msg)
     return None
 
 

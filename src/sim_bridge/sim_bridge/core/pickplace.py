@@ -48,7 +48,8 @@ class PickPlaceConfig:
 
     approach_height: pre-grasp height above the object top. lift_height: lift of the
     object bottom above the table while moving (at least carry_clearance above the top of
-    every other object). grasp_depth: how far below the top the
+    every other object). travel_clearance: the empty hand travels this high above the
+    tallest other object before descending onto the pre-grasp pose. grasp_depth: how far below the top the
     finger tips go (at most 60% of the height). speed/slow_speed: Cartesian speed in free
     space / near contact. control_every: physics steps per IK update (240 Hz / 2 = 120 Hz).
     place_clearance: height of the object bottom above the table at release.
@@ -59,6 +60,7 @@ class PickPlaceConfig:
     approach_height: float = 0.10
     lift_height: float = 0.12
     carry_clearance: float = 0.03
+    travel_clearance: float = 0.15
     grasp_depth: float = 0.035
     min_tip_height: float = 0.012
     speed: float = 0.35
@@ -82,7 +84,8 @@ class PickPlaceResult:
     success: the object ended within pos_tol and yaw_tol of the target and upright.
     failure/message: reason when it did not. final_pose: ground truth after settling.
     position_error (m, in the table plane) / yaw_error (rad, symmetry-aware) / tilt (rad).
-    phases: the phases that ran. duration: simulated seconds.
+    phases: the phases that ran. duration: simulated seconds. stage: which end a planning
+    failure is about ("pick" or "place"; "" when the motion ran).
     """
 
     success: bool
@@ -95,6 +98,7 @@ class PickPlaceResult:
     object_name: str = ""
     phases: list[str] = field(default_factory=list)
     duration: float = 0.0
+    stage: str = ""  # for planning failures: "pick" (the object cannot be taken) or "place"
 
 
 class _Abort(Exception):
@@ -263,7 +267,7 @@ def pick_place(wc: Workcell, name: str | None, place_xy, place_yaw: float, *, pi
         if name:
             if name not in wc.bodies:
                 return PickPlaceResult(False, FailureReason.INVALID_GOAL, f"no object {name!r} in the scene",
-                                       object_name=name, phases=phases)
+                                       object_name=name, phases=phases, stage="pick")
             obj = wc.object(name)
         else:
             if pick_pose is None or size is None:
@@ -282,7 +286,8 @@ def pick_place(wc: Workcell, name: str | None, place_xy, place_yaw: float, *, pi
         if width > MAX_GRASP_WIDTH:
             return PickPlaceResult(False, FailureReason.INVALID_GOAL,
                                    f"{name or 'object'} is {width * 100:.1f} cm wide: too wide for the gripper "
-                                   f"(at most {MAX_GRASP_WIDTH * 100:.1f} cm)", object_name=name, phases=phases)
+                                   f"(at most {MAX_GRASP_WIDTH * 100:.1f} cm)", object_name=name, phases=phases,
+                                   stage="pick")
         R0 = quaternion_to_matrix(obj.pose.quaternion)
         up_dir = R0[:, up] * np.sign(R0[2, up])
         yaw_now = yaw_of_quaternion(obj.pose.quaternion)
@@ -332,7 +337,7 @@ def pick_place(wc: Workcell, name: str | None, place_xy, place_yaw: float, *, pi
         pick_ok = [g for g in gs if hand_clear(c[:2], g - np.pi / 2, tip_z, others)]
         if not pick_ok:
             return PickPlaceResult(False, FailureReason.COLLISION, f"no way to reach {name or 'the object'} from above without "
-                                   "the hand touching a neighbour", object_name=name, phases=phases)
+                                   "the hand touching a neighbour", object_name=name, phases=phases, stage="pick")
         cands = [(g, d) for g in pick_ok for d in ds if hand_clear(place_xy, g + d - np.pi / 2, place_tip, others)]
         if not cands:
             return PickPlaceResult(False, FailureReason.COLLISION, "place target is too close to another object for the hand",
@@ -361,7 +366,8 @@ def pick_place(wc: Workcell, name: str | None, place_xy, place_yaw: float, *, pi
         try:
             phase("approach")
             robot.set_gripper(2 * FINGER_MAX)
-            safe_z = max(ex.pos[2], pre_p[2])
+            # travel above every other object, then come down onto the pre-grasp pose
+            safe_z = max(ex.pos[2], pre_p[2], max([t + cfg.travel_clearance for _, _, t in others], default=0.0))
             ex.move([ex.pos[0], ex.pos[1], safe_z], g, cfg.speed, check=False, hold_steps=0)
             ex.move([pre_p[0], pre_p[1], safe_z], g, cfg.speed, check=False, hold_steps=0)
             ex.move(pre_p, g, cfg.speed)

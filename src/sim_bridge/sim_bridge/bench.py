@@ -1,0 +1,346 @@
+"""`workcell bench sim`: simulator figures, written to benchmarks/results/.
+
+- pick-and-place (sim_pick_place.json + .md): N random test scenes (seeds from 2e6) of
+  2-4 catalogue objects; in each, a random object the gripper can take (at most 7.6 cm
+  wide) is placed at a random target that is free and reachable (checked by the planner,
+  without moving); success = within 2 cm and 10 degrees yaw of the target and upright.
+  Failures are counted by reason.
+- render (sim_render.json + .md): render + noise time per renderer and resolution, for a
+  static scene (render reused, noise fresh) and a moving arm (full render every frame).
+- camera rate over ROS (sim_camera_rate.json + .md): the node in its own process
+  (ros_ws/launch/sim.launch.yaml), colour/depth/camera_info counted in this process,
+  while physics runs idle and while a pick-and-place moves the arm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+RESULTS = Path("benchmarks/results")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--pick-place", type=int, default=50, metavar="N", help="pick-and-place attempts (0 = skip)")
+    parser.add_argument("--render", action=argparse.BooleanOptionalAction, default=True, help="render timings")
+    parser.add_argument("--ros", action=argparse.BooleanOptionalAction, default=True,
+                        help="camera topic rate over ROS with the node in its own process")
+    parser.add_argument("--seconds", type=float, default=12.0, help="measuring time per ROS rate case")
+    parser.add_argument("--resolutions", default="640x480,424x240", help="resolutions of the ROS rate cases")
+    parser.add_argument("--renderers", default="egl,tiny", help="renderers to time")
+    parser.add_argument("--seed", type=int, default=2_000_000, help="first scene seed (test range)")
+    parser.add_argument("--out", type=Path, default=RESULTS, help="results directory")
+
+
+def _machine() -> dict:
+    return {"cpus": os.cpu_count(), "load_avg_1m_at_start": round(os.getloadavg()[0], 2), "python": platform.python_version(),
+            "note": "2-core machine shared with other jobs; load average > cores means the figures are pessimistic"}
+
+
+def _write(out: Path, name: str, data: dict, md: str) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.json").write_text(json.dumps(data, indent=2) + "\n")
+    (out / f"{name}.md").write_text(md)
+    print(f"wrote {out / name}.json and .md")
+
+
+def _reason(message: str) -> str:
+    """Planner message without object names and numbers (for counting)."""
+    if "occupied" in message or "too close" in message:
+        return "place targets occupied"
+    if "without the hand touching" in message:
+        return "neighbour too close for the hand"
+    if "no arm configuration" in message:
+        return "unreachable"
+    return message[:40]
+
+
+# --- pick and place -----------------------------------------------------------------------------
+
+
+def bench_pick_place(n: int, seed0: int, out: Path) -> dict:
+    from sim_bridge.core import CameraConfig, SimConfig, Workcell
+    from sim_bridge.core.catalogue import lookup
+    from sim_bridge.core.motions import random_target
+
+    rows, skipped = [], Counter()
+    t_start = time.perf_counter()
+    with Workcell(SimConfig(camera=CameraConfig.d435(128, 128), renderer="tiny")) as wc:
+        seed = seed0
+        bar = tqdm(total=n, desc="pick-and-place", unit="attempt")
+        while len(rows) < n and seed < seed0 + 20 * n:
+            rng = np.random.default_rng([seed, 11])
+            objects = wc.reset(seed=seed, n_objects=int(rng.integers(2, 5)))
+            cands = [o.name for o in objects if lookup(o.name).graspable]
+            if not cands:
+                skipped["no object narrow enough for the gripper"] += 1
+                seed += 1
+                continue
+            rng.shuffle(cands)
+            why: list[str] = []
+            for name in cands:  # the first object that can be taken and has a free, reachable target
+                target = random_target(wc, name, rng, tries=40, why=why)
+                if target is not None:
+                    break
+            if target is None:
+                skipped["no graspable object with a free, reachable target (last: " + _reason(why[-1]) + ")"] += 1
+                seed += 1
+                continue
+            t0 = time.perf_counter()
+            res = wc.pick_place(name, place_xy=target[0], place_yaw=target[1])
+            rows.append({"seed": seed, "objects": [o.name for o in objects], "object": name,
+                         "target_xy": [round(float(x), 4) for x in target[0]], "target_yaw": round(float(target[1]), 4),
+                         "success": bool(res.success), "failure": res.failure.name, "message": res.message,
+                         "position_error_m": None if not np.isfinite(res.position_error) else round(res.position_error, 5),
+                         "yaw_error_deg": None if not np.isfinite(res.yaw_error) else round(float(np.rad2deg(res.yaw_error)), 3),
+                         "sim_s": round(res.duration, 2), "wall_s": round(time.perf_counter() - t0, 2)})
+            seed += 1
+            bar.update(1)
+            bar.set_postfix(success=f"{sum(r['success'] for r in rows)}/{len(rows)}")
+        bar.close()
+    ok = [r for r in rows if r["success"]]
+    pe = [r["position_error_m"] for r in ok]
+    ye = [r["yaw_error_deg"] for r in ok]
+    data = {
+        "benchmark": "pick_place", "command": f"workcell bench sim --pick-place {n} --no-render --no-ros",
+        "attempts": len(rows), "successes": len(ok), "success_rate": round(len(ok) / max(len(rows), 1), 4),
+        "bar": ">= 0.90 over attempts whose target is free and reachable",
+        "failures_by_reason": dict(Counter(r["failure"] for r in rows if not r["success"])),
+        "scenes_skipped_by_reason": dict(skipped),
+        "position_error_m": {"median": float(np.median(pe)) if pe else None, "max": float(np.max(pe)) if pe else None},
+        "yaw_error_deg": {"median": float(np.median(ye)) if ye else None, "max": float(np.max(ye)) if ye else None},
+        "objects_attempted": dict(Counter(r["object"] for r in rows)),
+        "mean_sim_s_per_attempt": round(float(np.mean([r["sim_s"] for r in rows])), 2) if rows else None,
+        "wall_s_total": round(time.perf_counter() - t_start, 1),
+        "criteria": "object centre within 2 cm (table plane) and 10 deg yaw (symmetry-aware) of the target, tilt < 10 deg",
+        "seeds": [seed0, seed], "machine": _machine(), "attempts_detail": rows,
+    }
+    fails = "\n".join(f"| {k} | {v} |" for k, v in data["failures_by_reason"].items()) or "| - | 0 |"
+    skips = "\n".join(f"| {k} | {v} |" for k, v in skipped.items()) or "| - | 0 |"
+    md = f"""# Pick-and-place in simulation
+
+`{data['command']}` (scene seeds {seed0}..{seed - 1}, test range; {data['wall_s_total']} s wall)
+
+| attempts | successes | success rate | bar |
+|---|---|---|---|
+| {len(rows)} | {len(ok)} | {data['success_rate']:.2f} | >= 0.90 |
+
+Success: {data['criteria']}. Position error of successes: median
+{1000 * (data['position_error_m']['median'] or 0):.1f} mm, max {1000 * (data['position_error_m']['max'] or 0):.1f} mm;
+yaw error median {data['yaw_error_deg']['median'] or 0:.2f} deg.
+
+Failures by reason:
+
+| reason | count |
+|---|---|
+{fails}
+
+Scenes skipped before an attempt (no attempt counted):
+
+| reason | scenes |
+|---|---|
+{skips}
+
+Grasp: top-down, fingers close with a force limit; the grasp counts only when both finger
+pads touch the object (pybullet contacts), then a fixed constraint hand-object holds it
+until release (see docs/sim_bridge.md).
+"""
+    _write(out, "sim_pick_place", data, md)
+    return data
+
+
+# --- render timings -----------------------------------------------------------------------------
+
+
+def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
+    from sim_bridge.core import CameraConfig, SimConfig, Workcell
+
+    rows = []
+    for renderer in renderers:
+        for w, h in ((640, 480), (424, 240), (320, 240), (128, 128)):
+            cam = CameraConfig.d435(w, h)
+            with Workcell(SimConfig(camera=cam, renderer=renderer)) as wc:
+                if renderer == "egl" and wc.renderer_name != "egl":
+                    rows.append({"renderer": renderer, "resolution": f"{w}x{h}", "error": "EGL did not load"})
+                    continue
+                wc.reset(seed=2_000_000, n_objects=4)
+                wc.render()
+                t0 = time.perf_counter()
+                for _ in range(frames):
+                    wc.render()
+                static = (time.perf_counter() - t0) / frames
+                q = wc.robot.arm_q()
+                t_render = []
+                t0 = time.perf_counter()
+                for i in range(frames):
+                    q[0] = 0.3 * np.sin(i / 3)
+                    wc.robot.set_arm(q)
+                    wc.step(16)  # 15 Hz frame period of physics
+                    t1 = time.perf_counter()
+                    wc.render()
+                    t_render.append(time.perf_counter() - t1)
+                moving = (time.perf_counter() - t0) / frames
+                t1 = time.perf_counter()
+                for _ in range(frames):
+                    wc.render_raw()
+                raw_static = (time.perf_counter() - t1) / frames
+                rows.append({"renderer": wc.renderer_name, "resolution": f"{w}x{h}",
+                             "static_frame_ms": round(1000 * static, 1), "moving_frame_ms": round(1000 * moving, 1),
+                             "moving_render_plus_noise_ms": round(1000 * float(np.median(t_render)), 1),
+                             "noise_and_masks_ms": round(1000 * (static - raw_static), 1),
+                             "moving_fps": round(1 / moving, 1), "static_fps": round(1 / static, 1)})
+                print(rows[-1])
+    data = {"benchmark": "render", "command": "workcell bench sim --pick-place 0 --no-ros", "frames": frames,
+            "rows": rows, "machine": _machine(),
+            "explain": "static: nothing moved, the last render is reused and only noise is drawn; moving: the arm moves "
+                       "and 16 physics steps (one 15 Hz period) run between renders"}
+    table = "\n".join(f"| {r['renderer']} | {r['resolution']} | {r.get('moving_frame_ms', '-')} | {r.get('moving_fps', '-')} | "
+                      f"{r.get('static_frame_ms', '-')} | {r.get('static_fps', '-')} | {r.get('noise_and_masks_ms', '-')} |"
+                      for r in rows)
+    md = f"""# Simulator render timings
+
+`{data['command']}`; load average at start {data['machine']['load_avg_1m_at_start']} on {data['machine']['cpus']} cores.
+
+| renderer | resolution | moving: ms/frame (incl. 16 physics steps) | moving fps | static: ms/frame | static fps | noise + masks ms |
+|---|---|---|---|---|---|---|
+{table}
+
+{data['explain']}.
+"""
+    _write(out, "sim_render", data, md)
+    return data
+
+
+# --- camera rate over ROS -------------------------------------------------------------------------
+
+
+def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, renderer: str) -> dict:
+    import rclpy
+    from rclpy.action import ActionClient
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import CameraInfo, Image
+    from workcell_msgs.action import PickPlace
+    from workcell_msgs.srv import ResetScene
+
+    from workcell import constants as C
+    from workcell.geometry import quaternion_from_yaw
+    from workcell.launch.session import LaunchSession
+    from workcell.records import Pose
+    from workcell.ros.conversions import pose_to_msg, stamp_to_ns
+    from workcell.ros.qos import sensor_qos
+
+    launch = Path(__file__).resolve().parents[3] / "ros_ws" / "launch" / "sim.launch.yaml"
+    if not launch.exists():
+        launch = Path("ros_ws/launch/sim.launch.yaml")
+    args = {"resolution": resolution, "rate_hz": str(rate_hz), "scene_seed": "2000003", "object_count": "3"}
+    out: dict = {"resolution": resolution, "rate_hz_requested": rate_hz}
+    with LaunchSession(launch, args, extra=[]) as s:
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        try:
+            node = rclpy.create_node("sim_rate_bench", context=ctx)
+            ex = SingleThreadedExecutor(context=ctx)
+            ex.add_node(node)
+            got: dict[str, list] = {"color": [], "depth": [], "cinfo": []}
+            for kind, typ, topic in (("color", Image, C.TOPIC_COLOR_IMAGE), ("depth", Image, C.TOPIC_DEPTH_IMAGE),
+                                     ("cinfo", CameraInfo, C.TOPIC_COLOR_INFO)):
+                node.create_subscription(typ, topic, lambda m, k=kind: got[k].append((time.monotonic(), stamp_to_ns(m.header.stamp))),
+                                         sensor_qos())
+
+            def spin_for(sec, pred=None):
+                end = time.monotonic() + sec
+                while time.monotonic() < end and not (pred and pred()):
+                    ex.spin_once(timeout_sec=0.02)
+
+            cli = node.create_client(ResetScene, C.SERVICE_RESET_SCENE)
+            spin_for(90, cli.service_is_ready)
+            fut = cli.call_async(ResetScene.Request(seed=2_000_003, object_names=["sugar_box", "apple", "bowl"]))
+            spin_for(60, fut.done)
+            res = fut.result()
+            spin_for(3.0)
+
+            def measure(sec, pred=None):
+                for v in got.values():
+                    v.clear()
+                t0 = time.monotonic()
+                spin_for(sec, pred)
+                dt = time.monotonic() - t0
+                c = got["color"]
+                rate = (len(c) - 1) / (c[-1][0] - c[0][0]) if len(c) > 2 else 0.0
+                both = len({st for _, st in got["color"]} & {st for _, st in got["depth"]} & {st for _, st in got["cinfo"]})
+                gaps = np.diff([t for t, _ in c]) if len(c) > 2 else np.array([0.0])
+                return {"seconds": round(dt, 2), "color_msgs": len(c), "color_hz": round(rate, 2),
+                        "synced_triples": both, "max_gap_ms": round(1000 * float(gaps.max()), 1),
+                        "median_gap_ms": round(1000 * float(np.median(gaps)), 1)}
+
+            out["idle"] = measure(seconds)
+            ac = ActionClient(node, PickPlace, C.ACTION_PICK_PLACE)
+            spin_for(30, ac.server_is_ready)
+            goal = PickPlace.Goal(object_id="sugar_box", pick_pose=res.poses[0], object_size=res.sizes[0],
+                                  place_pose=pose_to_msg(Pose(np.array([0.1, -0.2, 0.0]), quaternion_from_yaw(0.5))))
+            send = ac.send_goal_async(goal)
+            spin_for(30, send.done)
+            rfut = send.result().get_result_async()
+            out["arm_moving"] = measure(120, rfut.done)
+            r = rfut.result().result if rfut.done() else None
+            out["pick_place"] = {"success": bool(r.success), "message": r.message} if r else {"success": False,
+                                                                                              "message": "no result"}
+            ex.shutdown()
+            node.destroy_node()
+        finally:
+            rclpy.shutdown(context=ctx)
+        s.stop()
+        log = s.output
+    out["renderer"] = "egl" if "EGL" in log else "tiny"
+    print(out)
+    return out
+
+
+def bench_ros_rate(resolutions: list[str], seconds: float, out: Path) -> dict:
+    from workcell.env import apply_ros_environment
+
+    apply_ros_environment()
+    cases = [_ros_rate_case(res, seconds, 15.0, "auto") for res in resolutions]
+    data = {"benchmark": "camera_rate", "command": f"workcell bench sim --pick-place 0 --no-render --resolutions {','.join(resolutions)}",
+            "target_hz": 15.0, "cases": cases, "machine": _machine(),
+            "explain": "the node (own process) renders at rate_hz=15 of simulated time with real_time_factor 1; this "
+                       "process counts colour messages (and colour/depth/camera_info triples with equal stamps)"}
+    table = "\n".join(
+        f"| {c['resolution']} | {c['renderer']} | {c['idle']['color_hz']} | {c['arm_moving']['color_hz']} | "
+        f"{c['arm_moving']['max_gap_ms']} | {c['idle']['synced_triples']}/{c['idle']['color_msgs']} | {c['pick_place']['success']} |"
+        for c in cases)
+    md = f"""# Camera topic rate over ROS
+
+`{data['command']}`; load average at start {data['machine']['load_avg_1m_at_start']} on {data['machine']['cpus']} cores.
+Target: 15 Hz at 640x480 while physics runs.
+
+| resolution | renderer | idle Hz | arm moving Hz | max gap moving ms | synced triples (idle) | pick-place ok |
+|---|---|---|---|---|---|---|
+{table}
+
+{data['explain']}.
+"""
+    _write(out, "sim_camera_rate", data, md)
+    return data
+
+
+def run(args: argparse.Namespace) -> int:
+    from workcell.errors import ConfigError
+
+    if args.pick_place < 0 or args.seconds <= 0:
+        raise ConfigError("--pick-place must be >= 0 and --seconds > 0")
+    if args.render:
+        bench_render([r for r in args.renderers.split(",") if r], args.out)
+    if args.pick_place:
+        bench_pick_place(args.pick_place, args.seed, args.out)
+    if args.ros:
+        bench_ros_rate([r for r in args.resolutions.split(",") if r], args.seconds, args.out)
+    return 0
