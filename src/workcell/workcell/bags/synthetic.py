@@ -8,6 +8,7 @@ can regenerate exactly what a publisher sent. Depth is 16UC1 millimetres.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -67,7 +68,17 @@ def frame(cfg: SyntheticConfig, i: int) -> tuple[np.ndarray, np.ndarray, np.ndar
         depth[v0 : v0 + bh, u0 : u0 + bw] = int(round((cfg.camera_height_m - cfg.box_height_m * (1 + k % 2)) * 1000))
         mask[v0 : v0 + bh, u0 : u0 + bw] = k + 1
     if cfg.noise:
-        rng = np.random.default_rng(i)
-        rgb = np.clip(rgb.astype(np.int16) + rng.integers(-6, 7, rgb.shape), 0, 255).astype(np.uint8)
-        depth = (depth.astype(np.int32) + rng.integers(-2, 3, depth.shape)).astype(np.uint16)
+        n_rgb, n_depth = _noise(H, W, i % NOISE_PATTERNS)
+        np.bitwise_xor(rgb, n_rgb, out=rgb)  # flips the 3 low bits: +-7 levels, cheap
+        depth += n_depth  # 0..3 mm
     return rgb, depth, mask
+
+
+NOISE_PATTERNS = 16
+"""Distinct noise images, cycled (drawing fresh noise per frame costs a publisher ~20 ms)."""
+
+
+@lru_cache(maxsize=NOISE_PATTERNS)
+def _noise(H: int, W: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(k)
+    return rng.integers(0, 8, (H, W, 3), dtype=np.uint8), rng.integers(0, 4, (H, W), dtype=np.uint16)

@@ -133,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     tf_pub = node.create_publisher(TFMessage, TOPIC_TF_STATIC, latched_qos())
     log = open(args.log, "a", encoding="utf-8") if args.log else None  # noqa: SIM115
     counts = dict.fromkeys([*pubs, TOPIC_TF_STATIC], 0)
+    t_first = t_last = None
     code = 0
     try:
         tf_pub.publish(static_tf(cfg))
@@ -146,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
             log.flush()
         period = 1.0 / args.rate
         t0 = time.monotonic()
+        t_first = t_last = None
         i = 0
         # pre-serialise nothing: messages are built per frame, as a driver would
         while args.frames == 0 or i < args.frames:
@@ -157,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
             for topic, msg in msgs.items():
                 pubs[topic].publish(serialize_message(msg))
                 counts[topic] += 1
+            t_last = time.monotonic()
+            t_first = t_first if t_first is not None else t_last
             if log:
                 log.write(json.dumps({"frame": i, "stamp_ns": stamp_ns(cfg, i), "topics": sorted(msgs),
                                       "time_ns": time.time_ns()}) + "\n")
@@ -172,7 +176,9 @@ def main(argv: list[str] | None = None) -> int:
         if log:
             log.write(json.dumps({"event": "end", "counts": counts}) + "\n")
             log.close()
-        print(json.dumps({"published": counts}), flush=True)
+        frames = counts[TOPIC_COLOR_IMAGE]
+        rate = (frames - 1) / (t_last - t_first) if frames > 1 and t_last and t_last > t_first else 0.0
+        print(json.dumps({"published": counts, "rate_hz": rate}), flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
     return code

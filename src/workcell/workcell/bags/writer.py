@@ -28,12 +28,34 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import mcap.writer
 import yaml
+import zstandard
 from mcap.writer import CompressionType, Writer
 
 from workcell.bags.msgdefs import MessageDefinition, message_definition, type_hash
 from workcell.bags.qos_yaml import QosDict, dump_profiles, normalise
 from workcell.errors import BagError
+
+ZSTD_LEVEL = 1
+"""zstd level of chunk compression. mcap's Writer calls ``zstandard.compress`` (level 3):
+on noisy 640x480 RGB-D that is ~25 MB/s on this 2-core machine, slower than the 46 MB/s
+the camera produces; level 1 compresses ~85 MB/s for a ratio of 0.44 instead of 0.40
+(rosbag2's ``zstd_fast`` preset makes the same trade)."""
+
+
+class _LevelledZstd:
+    """Stands in for the ``zstandard`` module inside ``mcap.writer`` to set the level."""
+
+    ZstdError = zstandard.ZstdError
+
+    @staticmethod
+    def compress(data: bytes) -> bytes:
+        return zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress(data)  # one per call: thread safe
+
+
+if getattr(mcap.writer, "zstandard", None) is zstandard:
+    mcap.writer.zstandard = _LevelledZstd  # type: ignore[assignment]
 
 METADATA_FILE = "metadata.yaml"
 METADATA_VERSION = 9  # what rosbag2 in Jazzy writes
