@@ -122,3 +122,52 @@ def score_videos(
     out["robot_segmented_rate"] = rob_union / rob_frames if rob_frames else float("nan")
     out["robot_single_component_rate"] = rob_single / rob_frames if rob_frames else float("nan")
     return out
+
+
+def _native_gt(split_dir, names: list[str]):  # noqa: ANN001, ANN202
+    for n in names:
+        with np.load(split_dir / f"{n}.npz") as z:
+            yield z["mask"], z["robot_mask"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m apex_tracker.evaluate`: APEX's own scores (incl. the robot-arm rate and MOT with the arm
+    as a track) on a pushing split, ground truth at its native resolution; writes JSON (+ a PNG figure)."""
+    import argparse
+    import json
+    from pathlib import Path
+
+    from apex_tracker.checkpoint import load_model
+    from apex_tracker.data import VideoFolder
+    from apex_tracker.figures import video_figure
+
+    p = argparse.ArgumentParser(prog="python -m apex_tracker.evaluate", description=main.__doc__)
+    p.add_argument("--checkpoint", type=Path, required=True, help="model.pt")
+    p.add_argument("--data", type=Path, required=True, help="pushing dataset directory")
+    p.add_argument("--split", default="test", help="split (default: test)")
+    p.add_argument("--limit", type=int, default=None, help="first N videos only")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--out", type=Path, required=True, help="JSON file to write")
+    p.add_argument("--figure", type=Path, default=None, help="PNG of the first video (input, recon, tracks, GT)")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    model = load_model(args.checkpoint)
+    folder = VideoFolder(args.data / args.split, model.cfg.image_size, limit=args.limit)
+    names = [v.name for v in folder.videos]
+    from tqdm import tqdm
+
+    scores = score_videos(model, tqdm(folder.videos, desc=f"apex {args.split}"), _native_gt(folder.dir, names))
+    scores.update({"checkpoint": str(args.checkpoint), "data": str(args.data), "split": args.split,
+                   "first": names[0] if names else "", "last": names[-1] if names else ""})
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(scores, indent=2) + "\n")
+    if args.figure is not None and folder.videos:
+        video_figure(model, folder.videos[0], args.figure)
+    for k in ("ari_fg", "msc_fg", "ari", "msc", "mot_mota", "mot_id_switches_per_video", "mot_with_robot_mota",
+              "robot_segmented_rate", "robot_single_component_rate"):
+        print(f"{k:32s} {scores.get(k, float('nan')):.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

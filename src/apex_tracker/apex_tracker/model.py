@@ -184,8 +184,8 @@ class PatchDecoder(nn.Module):
             nn.Upsample(scale_factor=2.0),
             conv(64, 32),
             nn.Upsample(scale_factor=2.0),
-            conv(32, 32),
-            nn.Conv2d(32, 4, 3, 1, 1),
+            conv(32, 16),
+            nn.Conv2d(16, 4, 3, 1, 1),
         )
 
     def forward(self, z: Tensor) -> tuple[Tensor, Tensor]:
@@ -205,9 +205,10 @@ class BackgroundVAE(nn.Module):
         self.enc_fc = nn.Linear(32 * 16, 2 * cfg.z_bg_dim)
         self.dec_fc = nn.Linear(cfg.z_bg_dim, 32 * 16)
         dec: list[nn.Module] = []
-        for _ in range(n_down):
-            dec += [nn.Upsample(scale_factor=2.0), conv(32, 32)]
-        dec.append(nn.Conv2d(32, 3, 3, 1, 1))
+        for i in range(n_down):
+            last = i == n_down - 1
+            dec += [nn.Upsample(scale_factor=2.0), conv(32, 16 if last else 32)]  # full resolution: 16 channels
+        dec.append(nn.Conv2d(16, 3, 3, 1, 1))
         self.dec = nn.Sequential(*dec)
 
     def encode(self, x: Tensor, m_bg: Tensor) -> tuple[Tensor, Tensor]:
@@ -285,6 +286,8 @@ class Apex(nn.Module):
         self.prior_prop = nn.Sequential(nn.Linear(Dw + 4, R), nn.CELU(), nn.Linear(R, 2 * (Dw + 4)))
         # discovery (eq. 4.16-4.18)
         self.disc_where = nn.Conv2d(F, 8, 1)
+        with torch.no_grad():  # start discovery boxes at about a quarter of the image side (objects are small)
+            self.disc_where.bias[2:4].fill_(-1.5)
         self.disc_proposal = nn.Sequential(nn.Linear(F + Dw + 4, R), nn.CELU(), nn.Linear(R, 1))
         # learned unconditional priors of discovered objects and the background
         self.prior_disc = nn.Parameter(torch.zeros(2 * (Dw + 4)))
@@ -522,7 +525,10 @@ class Apex(nn.Module):
             return torch.gather(t, 1, idx)
 
         zero_h = h_what.new_zeros(B, D, R)
-        kept_pres = take(z_pres) * take(present.float())  # filtered: below-threshold slots become free
+        # filtered: below-threshold slots become free; the carried presence is a straight-through hard
+        # sample so that a present object does not fade by the product of relaxed samples over frames
+        zp = take(z_pres)
+        kept_pres = ((zp > 0.5).float() + zp - zp.detach()) * take(present.float())
         new_state = ApexState(
             lstm=lstm,
             prev_x=x,

@@ -16,10 +16,8 @@ import threading
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import ColorRGBA
@@ -41,7 +39,6 @@ from workcell.constants import (
     TOPIC_COLOR_INFO,
     ns_topic,
 )
-from workcell.env import apply_ros_environment
 from workcell.errors import InputError, WorkcellError
 from workcell.records import CameraModel, RGBDFrame, SceneEstimate
 from workcell.ros.conversions import (
@@ -220,21 +217,14 @@ class ApexNode(Node):
         super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> None:
-    apply_ros_environment()
-    try:
-        with rclpy.init(args=args):
-            node = ApexNode()
-            try:
-                rclpy.spin(node)
-            finally:
-                node.destroy_node()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except WorkcellError as exc:
-        print(f"apex_tracker: error: {exc}")
-        raise SystemExit(1) from exc
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``apex_tracker`` console script."""
+    from workcell.ros.runner import spin_node
+
+    return spin_node(ApexNode, argv)
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    sys.exit(main())
