@@ -60,7 +60,9 @@ def describe_qos(profile: QoSProfile) -> str:
     history = _policy_name(profile.history)
     if profile.history == HistoryPolicy.KEEP_LAST:
         history = f"keep_last({profile.depth})"
-    return f"{_policy_name(profile.reliability)} {_policy_name(profile.durability)} {history}"
+    elif profile.history != HistoryPolicy.KEEP_ALL:
+        history = ""  # QoS of a remote endpoint from the graph: the history is not discovered
+    return f"{_policy_name(profile.reliability)} {_policy_name(profile.durability)} {history}".strip()
 
 
 def qos_compatible(publisher: QoSProfile, subscriber: QoSProfile) -> tuple[bool, str]:
