@@ -68,7 +68,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"{path} declares no arguments")
         for a in plan.declared.values():
             default = "(required)" if a.default is None else f"default: {a.default!r}"
-            print(f"{a.name}:={plan.variables.get(a.name, '')}    {default}    {a.description}")
+            where = "" if Path(a.file).resolve() == plan.file else f"    [{Path(a.file).name}]"
+            value = plan.variables.get(a.name, a.default if a.default is not None else "")
+            print(f"{a.name}:={value}    {default}    {a.description}{where}")
         return 0
     if args.print_only:
         from workcell.launch.runner import resolve_commands
