@@ -136,10 +136,16 @@ class RecorderNode(Node):
             return self.declare_parameter(name, default, desc).value
 
         output = p("output", base.output, "bag directory (must not exist); empty: bags/session_<UTC time>")
-        topics = p("topics", list(base.topics) or [""], "topics to record; empty with all=true: everything")
+        topics = self.declare_parameter(
+            "topics", list(base.topics) or [""],
+            ParameterDescriptor(description="topics to record: a list, or one string separated by spaces/commas",
+                                dynamic_typing=True),
+        ).value
+        if isinstance(topics, str):
+            topics = re.split(r"[\s,]+", topics)
         cfg = RecorderConfig(
             output=str(output),
-            topics=[t for t in (topics or []) if t],
+            topics=[str(t) for t in (topics or []) if t],
             all_topics=bool(p("all", base.all_topics, "record every topic, also ones that appear later")),
             exclude=str(p("exclude", base.exclude, "regular expression of topics not to record")),
             zstd=bool(p("zstd", base.zstd, "zstd chunk compression")),

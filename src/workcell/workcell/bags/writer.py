@@ -75,6 +75,9 @@ class BagWriterConfig:
     """Chunk compression: 'none' or 'zstd'."""
     fsync: bool = False
     """fsync the file after each closed chunk (survives power loss, costs throughput)."""
+    chunk_crc: bool = False
+    """CRC32 of every chunk (off by default, as in rosbag2: ~20% of the writer's CPU at 46 MB/s).
+    Truncation is detected without it; with it, recovery also stops at a corrupted chunk."""
     overwrite: bool = False
     """Replace an existing bag directory instead of refusing."""
 
@@ -154,7 +157,9 @@ class BagWriter:
             raise BagError(f"{self.path}: cannot create bag: {exc.strerror}") from None
         compression = CompressionType.ZSTD if self.config.compression == "zstd" else CompressionType.NONE
         # chunks are closed here (write/maybe_flush), not by the mcap writer's own size check
-        self._writer = Writer(self._stream, chunk_size=1 << 62, compression=compression)
+        self._writer = Writer(
+            self._stream, chunk_size=1 << 62, compression=compression, enable_crcs=self.config.chunk_crc
+        )
         self._writer.start(profile="ros2", library=LIBRARY)
         self._stream.flush()
         return self
