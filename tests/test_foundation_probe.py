@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from workcell.tools.probe_nodes import ProbeConfig, _differing_fields, expected_messages
+from workcell.tools.probe_nodes import ProbeConfig, _differing_fields, expected_messages, missed_between
 from workcell.tools.probe_pattern import probe_image
 
 REPO = Path(__file__).resolve().parents[1]
@@ -44,6 +44,14 @@ def test_listener_check_catches_a_changed_byte_and_a_wrong_stamp() -> None:
     later_img.header.stamp = img.header.stamp
     later_dets.header = dets.header
     assert _differing_fields(later_img, img) and _differing_fields(later_dets, dets)
+
+
+def test_missed_messages_are_counted_from_stamp_gaps() -> None:
+    ms = 1_000_000
+    assert missed_between([]) == 0 and missed_between([5]) == 0
+    assert missed_between([0, 100 * ms, 201 * ms, 299 * ms]) == 0  # jitter is not a loss
+    assert missed_between([0, 100 * ms, 400 * ms, 500 * ms, 700 * ms]) == 3
+    assert missed_between([300 * ms, 0, 100 * ms, 100 * ms]) == 1  # order and duplicates do not matter
 
 
 def _receive_one_of_each(timeout_s: float) -> dict[str, object]:

@@ -39,6 +39,22 @@ from workcell.ros.runner import spin_node
 from workcell.tools.probe_pattern import probe_image, probe_scene
 
 QOS_CHOICES = ("sensor", "reliable")
+MAX_STAMPS = 100_000  # stamps kept per topic for counting missed messages
+
+
+def missed_between(stamps: list[int]) -> int:
+    """Messages missing from a stream of stamps sent at a fixed rate.
+
+    The period is the smallest gap between consecutive stamps; a gap of k periods means
+    k - 1 messages were lost (best-effort QoS may drop; the talker's timer jitters well
+    below half a period).
+    """
+    st = sorted(set(stamps))
+    gaps = [b - a for a, b in zip(st, st[1:])]
+    if not gaps:
+        return 0
+    period = min(gaps)
+    return sum(max(0, round(g / period) - 1) for g in gaps)
 
 
 @dataclass
@@ -220,8 +236,7 @@ class ProbeListener(Node):
         qos = self.cfg.profile()
         self.tally = {"image": _Tally(), "detections": _Tally()}
         self.latency_ms: list[float] = []
-        self._last_stamp: dict[str, int] = {}
-        self._period_ns: int | None = None
+        self._stamps: dict[str, list[int]] = {"image": [], "detections": []}  # of intact messages
         self.stats = NodeStats(name=self.get_fully_qualified_name(), hardware_id="probe")
         attach_diagnostics(self, self.stats)
         self.sub_image = self.create_subscription(Image, self.cfg.image_topic, self._on_image, qos)
@@ -250,10 +265,8 @@ class ProbeListener(Node):
             self.get_logger().error(str(exc))
             return
         tally.intact += 1
-        last = self._last_stamp.get(kind)
-        if last is not None and self._period_ns:
-            tally.missed += max(0, round((stamp_ns - last) / self._period_ns) - 1)
-        self._last_stamp[kind] = stamp_ns
+        if len(self._stamps[kind]) < MAX_STAMPS:
+            self._stamps[kind].append(stamp_ns)
         latency_s = (self.get_clock().now().nanoseconds - stamp_ns) / 1e9
         if kind == "image":
             self.latency_ms.append(latency_s * 1e3)
@@ -269,6 +282,8 @@ class ProbeListener(Node):
         return all(t.intact >= self.cfg.expect_count for t in self.tally.values())
 
     def summary(self) -> dict:
+        for kind, tally in self.tally.items():
+            tally.missed = missed_between(self._stamps[kind])
         lat = sorted(self.latency_ms)
         return {
             "node": self.get_fully_qualified_name(),
