@@ -1,7 +1,7 @@
 """The ROS contract of the workcell, in one place.
 
 Topic names, frame ids, label conventions and default QoS depths, as specified in
-docs/CONVENTIONS.md (our copy of the contract). Changing a name here is a breaking
+docs/ros-contract.md. Changing a name here is a breaking
 change: change the docs and the tests together with it. Pure Python: no rclpy import.
 """
 
