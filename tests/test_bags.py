@@ -362,3 +362,25 @@ def test_replay_is_deterministic_and_follows_the_contract(tmp_path: Path) -> Non
         labels = np.unique(pred[gt_mask == k])
         assert labels.size == 1 and labels[0] != 0
         assert np.array_equal(pred == labels[0], gt_mask == k)
+
+
+def test_reader_opens_a_bag_written_by_rosbags(tmp_path: Path) -> None:
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from workcell.bags.info import bag_stats
+    from workcell.bags.reader import BagReader
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    bag = tmp_path / "by_rosbags"
+    written = []
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection(TOPIC_COLOR_INFO, "sensor_msgs/msg/CameraInfo", typestore=store)
+        for i, msg in enumerate(frame_messages(SMALL, k)[TOPIC_COLOR_INFO] for k in range(5)):
+            data = serialize_message(msg)
+            w.write(conn, 1_000 + i, data)
+            written.append(data)
+    with BagReader(bag) as reader:
+        assert reader.topics[TOPIC_COLOR_INFO].type == "sensor_msgs/msg/CameraInfo"
+        assert [m.data for m in reader.messages()] == written
+    assert bag_stats(bag).topics[0].count == 5
