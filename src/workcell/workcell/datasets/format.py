@@ -64,8 +64,9 @@ KEYS: dict[str, dict[str, str]] = {
         "poses": "(T, n, 7) float64",
         "sizes": "(n, 3) float64",
         "symmetry": "(n,) str",
-        "push_start": "(3,) float64 world start of the end-effector line",
-        "push_end": "(3,) float64 world end of the end-effector line",
+        "ee_positions": "(T, 3) float64 world end-effector (grasp frame) position per frame",
+        "push_start": "(3,) float64 end-effector position at the first frame",
+        "push_end": "(3,) float64 end-effector position at the last frame",
         "seed": "() int64",
     },
 }

@@ -181,8 +181,9 @@ def generate(req: GenerateRequest) -> dict[str, Any]:
             ctx = mp.get_context("spawn")
             # workers are replaced every RECYCLE_TASKS chunks: the simulator's memory grows by a few MB
             # per reset (renderer textures), and a fresh process gives it back
-            with ctx.Pool(req.workers, initializer=_init_worker, initargs=(req.kind, cfg),
-                          maxtasksperchild=RECYCLE_TASKS) as pool:
+            with ctx.Pool(
+                req.workers, initializer=_init_worker, initargs=(req.kind, cfg), maxtasksperchild=RECYCLE_TASKS
+            ) as pool:
                 for _, dt, size in pool.imap_unordered(_work, jobs, chunksize=4):
                     per_item.append(dt)
                     total_bytes += size

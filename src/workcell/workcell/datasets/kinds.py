@@ -57,15 +57,16 @@ class TabletopConfig:
 
 @dataclass(frozen=True)
 class PushingConfig:
-    """Panda Pushing Dataset-like videos (APEX, thesis ch. 4).
+    """Panda Pushing Dataset-like videos (APEX, thesis ch. 4), from the sim's ``motions.push_episode``.
 
     resolution: square image size (P2D: 128). n_frames: frames per video (P2D: 20).
     min_objects/max_objects: objects per video (P2D: up to 3). camera_eye/camera_target: the
-    fixed front camera (world, m). push_height: end-effector height above the table (m).
+    fixed front camera (world, m). push_height: finger-tip height above the table (m).
     push_length: (min, max) length of the straight horizontal line (m). push_through_object:
-    aim the line through a random object so that something moves. steps_per_frame: physics
-    steps (240 Hz) between frames; settle_steps: steps after putting the arm at the start.
-    noise: sensor noise model.
+    the line passes (near) a random object's centre so that something moves. steps_per_frame:
+    physics steps (240 Hz) between frames (24: 10 frames per second). control_every: physics steps
+    per IK update along the line (6: four per frame; the sim's default of 2 costs 3x the IK time
+    for a line that is already straight). noise: sensor noise model.
     """
 
     resolution: int = 128
@@ -74,11 +75,11 @@ class PushingConfig:
     max_objects: int = 3
     camera_eye: tuple[float, float, float] = (0.70, 0.0, 0.70)
     camera_target: tuple[float, float, float] = (-0.15, 0.0, 0.0)
-    push_height: float = 0.035
-    push_length: tuple[float, float] = (0.25, 0.40)
+    push_height: float = 0.02
+    push_length: tuple[float, float] = (0.25, 0.45)
     push_through_object: bool = True
     steps_per_frame: int = 24
-    settle_steps: int = 30
+    control_every: int = 6
     noise: bool = True
     camera_model: str = "d435"
 
@@ -140,9 +141,12 @@ def _object_arrays(objects) -> dict[str, np.ndarray]:
 
 
 def _shots(wc, cams, noise: bool) -> dict[str, np.ndarray]:
+    return _stack_shots([wc.render(camera=cam, noise=noise) for cam in cams])
+
+
+def _stack_shots(shots) -> dict[str, np.ndarray]:
     rgb, depth, mask, robot, K, T = [], [], [], [], [], []
-    for cam in cams:
-        shot = wc.render(camera=cam, noise=noise)
+    for shot in shots:
         rgb.append(shot.frame.rgb)
         depth.append(shot.frame.depth.astype(np.float32))
         mask.append(shot.instance_mask.astype(np.uint16))
@@ -202,73 +206,46 @@ def make_pairs(wc, seed: int, cfg: PairsConfig, object_set: str) -> dict:
 SECOND_SCENE_SEED_SHIFT = 500_000  # the second scene of a pair uses seed + this (same split range)
 
 
-def push_line(cfg: PushingConfig, rng: np.random.Generator, objects) -> tuple[np.ndarray, np.ndarray]:
-    """A random straight horizontal line for the end effector, through a random object if asked."""
-    length = rng.uniform(*cfg.push_length)
-    theta = rng.uniform(0, 2 * np.pi)
-    d = np.array([np.cos(theta), np.sin(theta), 0.0])
-    if cfg.push_through_object and objects:
-        o = objects[int(rng.integers(len(objects)))]
-        mid = np.asarray(o.pose.position, float).copy()
-    else:
-        mid = np.array([rng.uniform(-0.15, 0.15), rng.uniform(-0.15, 0.15), 0.0])
-    mid[2] = cfg.push_height
-    # start before the object so that the contact happens mid-video
-    start = mid - d * length * rng.uniform(0.45, 0.6)
-    end = start + d * length
-    return start, end
-
-
-def _push_frames(wc, start: np.ndarray, end: np.ndarray, cfg: PushingConfig):
-    """Move the end effector along start -> end, yielding the object states at each of n_frames.
-
-    The arm is put at ``start`` (fingers down, closed), then follows the line by IK, with
-    ``steps_per_frame`` physics steps between frames (240 Hz / 24 = 10 frames per second).
-    """
-    robot = wc.robot
-    down = np.array([1.0, 0.0, 0.0, 0.0])  # grasp frame z pointing down (x, y, z, w)
-    q0 = robot.ik(start, down)
-    robot.reset(q0, width=0.0)
-    wc.step(cfg.settle_steps)
-    for t in range(cfg.n_frames):
-        if t > 0:
-            a = t / (cfg.n_frames - 1)
-            target = (1 - a) * start + a * end
-            robot.set_arm(robot.ik(target, down, rest=robot.arm_q()))
-            wc.step(cfg.steps_per_frame)
-        yield wc.objects()
-
-
 def make_pushing(wc, seed: int, cfg: PushingConfig, object_set: str, extra_cams: list | None = None) -> dict:
+    from sim_bridge.core.motions import PushConfig, push_episode
+
     rng = np.random.default_rng([seed, 2])
-    objects = wc.reset(seed=seed, n_objects=_n_objects(rng, cfg.min_objects, cfg.max_objects), object_set=object_set)
+    n = _n_objects(rng, cfg.min_objects, cfg.max_objects)
     cam = _camera(cfg.camera_model, cfg.resolution, cfg.camera_eye, cfg.camera_target)
-    cams = [cam] + list(extra_cams or [])
-    start, end = push_line(cfg, rng, objects)
+    push = PushConfig(
+        n_frames=cfg.n_frames,
+        steps_per_frame=cfg.steps_per_frame,
+        push_height=cfg.push_height,
+        length=tuple(cfg.push_length),
+        through_object=cfg.push_through_object,
+        noise=cfg.noise,
+        control_every=cfg.control_every,
+    )
     frames: list[dict[str, np.ndarray]] = []
     poses: list[np.ndarray] = []
-    by_name = {o.name: i for i, o in enumerate(objects)}
-
-    def record(states) -> None:
-        frames.append(_shots(wc, cams, cfg.noise))
+    ee: list[np.ndarray] = []
+    objects = None
+    for shot in push_episode(wc, seed, push, n_objects=n, object_set=object_set, camera=cam):
+        if objects is None:
+            objects = shot.objects
+            by_name = {o.name: i for i, o in enumerate(objects)}
+        views = [shot] + [wc.render(camera=c, noise=cfg.noise) for c in (extra_cams or [])]
+        frames.append(_stack_shots(views))
         p = np.zeros((len(objects), 7))
-        for s in states:
-            p[by_name[s.name]] = _pose7(s.pose)
+        for o in shot.objects:
+            p[by_name[o.name]] = _pose7(o.pose)
         poses.append(p)
-
-    for states in _push_frames(wc, start, end, cfg):
-        record(states)
-    if len(frames) != cfg.n_frames:
+        ee.append(np.asarray(wc.ee_pose(), float)[:3, 3])
+    if len(frames) != cfg.n_frames or objects is None:
         raise DatasetError(f"video {seed}: the push gave {len(frames)} frames, not {cfg.n_frames}")
     out = {k: np.stack([f[k] for f in frames]) for k in frames[0]}
-    if extra_cams is None:  # single view: drop the view axis
-        out = {k: v[:, 0] for k, v in out.items()}
-        out["K"], out["T_world_camera"] = out["K"][0], out["T_world_camera"][0]
-    else:
-        out["K"], out["T_world_camera"] = out["K"][0], out["T_world_camera"][0]
+    out["K"], out["T_world_camera"] = out["K"][0], out["T_world_camera"][0]
+    if extra_cams is None:  # single view: no view axis
+        out = {k: (v[:, 0] if k not in ("K", "T_world_camera") else v[0]) for k, v in out.items()}
     out.update(_object_arrays(objects))
     out["poses"] = np.stack(poses)
-    out["push_start"], out["push_end"] = start, end
+    out["ee_positions"] = np.stack(ee)
+    out["push_start"], out["push_end"] = ee[0], ee[-1]
     out["seed"] = np.int64(seed)
     return out
 

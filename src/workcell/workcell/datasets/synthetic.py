@@ -171,6 +171,7 @@ def video_sample(
         "symmetry": np.array([b.symmetry for b in boxes]),
         "push_start": np.zeros(3),
         "push_end": np.zeros(3),
+        "ee_positions": np.zeros((n_frames, 3)),
         "seed": np.int64(seed),
     }
 
