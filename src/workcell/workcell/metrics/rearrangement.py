@@ -17,12 +17,16 @@ OFF_TABLE_PENALTY_M = 1.0
 
 @dataclass(frozen=True)
 class TableExtent:
-    """The table top in ``world``: x/y bounds (metres) and the surface height."""
+    """The table top in ``world``: x/y bounds (metres) and the surface height.
 
-    x_min: float = -0.4
-    x_max: float = 0.4
-    y_min: float = -0.4
-    y_max: float = 0.4
+    Defaults: the simulated table (sim_bridge SimConfig.table_size 1.3 x 1.2 m, centred on the
+    world origin, surface at z = 0).
+    """
+
+    x_min: float = -0.65
+    x_max: float = 0.65
+    y_min: float = -0.6
+    y_max: float = 0.6
     surface_z: float = 0.0
     fell_margin_m: float = 0.05  # an object whose centre is this far below the surface fell off
 
