@@ -255,8 +255,8 @@ def evaluate_video(ds: DatasetSplit, pipeline, opts: EvalOptions) -> EvalResult:
                 full_gt = gt_mask.astype(np.int64).copy()
                 full_gt[robot & (gt_mask == 0)] = int(gt_mask.max(initial=0)) + 1000  # the robot: its own segment
                 seg = segmentation_scores(full_gt, pm).as_dict()
-                seg["ari_fg"] = segmentation_scores(gt_mask, pm).ari_fg  # FG: objects only
-                seg["msc_fg"] = segmentation_scores(gt_mask, pm).msc_fg
+                fg = segmentation_scores(gt_mask, pm)  # FG metrics: the objects only, robot not foreground
+                seg.update(ari_fg=fg.ari_fg, msc_fg=fg.msc_fg, msc_fg_weighted=fg.msc_fg_weighted)
                 seg_rows.append(seg)
                 gt_d = {int(k): gt_mask == k for k in np.unique(gt_mask) if k != 0}
                 pred_d = {o.id: pm == o.mask_id for o in est.objects}
