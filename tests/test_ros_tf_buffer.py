@@ -61,3 +61,97 @@ def test_tf_buffer_times_and_messages() -> None:
     with pytest.raises(TransformError, match="1 invalid"):
         buf.add_message(msg, static=True)
     assert buf.lookup("world", "panda_link0")[2, 3] == pytest.approx(0.5)  # the valid one was stored
+
+
+# --- TfListener over real DDS, publisher in another process -------------------------------
+
+_TF_PUBLISHER = r"""
+import sys, time
+import numpy as np
+import rclpy
+from tf2_msgs.msg import TFMessage
+from workcell.geometry import quaternion_from_yaw
+from workcell.records import Pose
+from workcell.ros import conversions as cv
+from workcell.ros.qos import latched_qos, reliable_qos
+
+rclpy.init()
+node = rclpy.create_node("tf_test_publisher")
+static = node.create_publisher(TFMessage, "/tf_static", latched_qos(100))  # as tf2_ros StaticTransformBroadcaster
+moving = node.create_publisher(TFMessage, "/tf", reliable_qos(100))        # as tf2_ros TransformBroadcaster
+T_w_link = Pose(np.array([0.4, 0.0, 0.6]), quaternion_from_yaw(0.5)).matrix()
+T_link_opt = Pose(np.array([0.0, 0.015, 0.0]), np.array([-0.5, 0.5, -0.5, 0.5])).matrix()
+now = node.get_clock().now().nanoseconds
+static.publish(TFMessage(transforms=[
+    cv.matrix_to_transform_stamped(T_w_link, "world", "camera_link", now),
+    cv.matrix_to_transform_stamped(T_link_opt, "camera_link", "camera_color_optical_frame", now),
+]))
+print("static published", flush=True)
+k = 0
+try:
+    while rclpy.ok():
+        T = Pose(np.array([0.01 * k, 0.0, 0.05]), quaternion_from_yaw(0.0)).matrix()
+        moving.publish(TFMessage(transforms=[cv.matrix_to_transform_stamped(
+            T, "world", "object_a", node.get_clock().now().nanoseconds)]))
+        k += 1
+        rclpy.spin_once(node, timeout_sec=0.05)
+except KeyboardInterrupt:
+    pass
+"""
+
+
+@pytest.mark.ros
+def test_tf_listener_gets_static_as_late_joiner_and_dynamic_from_another_process() -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from workcell.env import apply_ros_environment, ros_environment
+    from workcell.ros.tf_buffer import TfListener
+
+    proc = subprocess.Popen([sys.executable, "-c", _TF_PUBLISHER], env=ros_environment(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == "static published"  # before our listener exists
+        apply_ros_environment()
+        context = rclpy.Context()
+        rclpy.init(context=context)
+        try:
+            node = rclpy.create_node("tf_test_listener", context=context)
+            buf = TfBuffer()
+            TfListener(node, buf)
+            executor = SingleThreadedExecutor(context=context)
+            executor.add_node(node)
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline and not (
+                buf.can_transform("world", "camera_color_optical_frame") and buf.can_transform("world", "object_a")
+            ):
+                executor.spin_once(timeout_sec=0.1)
+            T = buf.lookup("world", "camera_color_optical_frame")
+            first_x = buf.lookup("world", "object_a")[0, 3]
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            later_x = buf.lookup("world", "object_a")[0, 3]
+            executor.shutdown()
+            node.destroy_node()
+        finally:
+            rclpy.shutdown(context=context)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    T_w_link = _T([0.4, 0.0, 0.6], 0.5)
+    T_link_opt = Pose(np.array([0.0, 0.015, 0.0]), np.array([-0.5, 0.5, -0.5, 0.5])).matrix()
+    np.testing.assert_allclose(T, T_w_link @ T_link_opt, atol=1e-9)
+    # optical z (viewing direction) is the link's x axis: [1, 0, 0] rotated by yaw 0.5
+    np.testing.assert_allclose(T[:3, 2], [np.cos(0.5), np.sin(0.5), 0.0], atol=1e-9)
+    assert later_x > first_x  # /tf keeps streaming the moving object
