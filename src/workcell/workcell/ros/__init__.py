@@ -5,6 +5,8 @@
   latents, markers, TF). Imports message types only, no node machinery.
 - ``diagnostics``: frame/latency/rejection counters (rclpy-free) and a thin node helper
   that publishes them on /diagnostics at 1 Hz.
+- ``params``: ``declare_config(node, CfgClass, descriptions)``: a @dataclass config as typed,
+  described, read-only ROS parameters (int accepted for float; one-line ConfigError otherwise).
 - ``sync``: pair colour / depth / camera_info by stamp (message_filters is not in the wheels).
 - ``runner``: ``spin_node``, the ``main()`` of every node (clean Ctrl-C/SIGTERM, one-line errors).
 - ``bench_transport``: ``workcell bench transport`` (640x480 RGB-D latency, SHM vs defaults).
