@@ -394,7 +394,8 @@ class _Loader:
             source=str(path),
             **self.respawn(body, scope, where),
         )
-        proc.label = (ns.strip("/") + "/" if ns.strip("/") else "") + (name or exe)
+        label = self.sub(body["exec_name"], scope, where) if "exec_name" in body else (name or exe)
+        proc.label = (ns.strip("/") + "/" if ns.strip("/") else "") + label
         self.processes.append(proc)
 
     def e_executable(self, body: dict, scope: _Scope, path: Path, where: str) -> None:
