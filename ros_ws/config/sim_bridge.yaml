@@ -17,3 +17,4 @@
     real_time_factor: 1.0      # 0 = as fast as possible
     renderer: auto             # auto | egl | tiny
     publish_ground_truth: true
+    ground_truth_every: 1      # segmentation + ground truth on every n-th frame

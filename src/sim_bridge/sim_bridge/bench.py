@@ -58,6 +58,8 @@ def _reason(message: str) -> str:
         return "place targets occupied"
     if "without the hand touching" in message:
         return "neighbour too close for the hand"
+    if "comes within" in message:
+        return "every arm configuration passes too close to a neighbour"
     if "no arm configuration" in message:
         return "unreachable"
     return message[:40]

@@ -132,7 +132,7 @@ class SimBridgeNode(Node):
         self.pub_depth.publish(depth)
         self.pub_color_info.publish(info)
         self.pub_depth_info.publish(info)
-        if self.cfg.publish_ground_truth:
+        if self.cfg.publish_ground_truth and shot.has_masks:
             self.pub_gt_mask.publish(mask_to_image(shot.instance_mask, stamp, C.FRAME_CAMERA_OPTICAL))
             self.pub_gt_objects.publish(self._objects_msg(shot, stamp))
         self.stats.frame_in()

@@ -41,6 +41,8 @@ class BridgeConfig:
     object_names, object_set: the scene built at start (object_count 0 = random 2-4).
     real_time_factor: simulated seconds per wall second (0 = as fast as possible).
     renderer: auto | egl | tiny. publish_ground_truth: the /sim/ground_truth/* topics.
+    ground_truth_every: render the segmentation (and publish the ground truth) on every
+    n-th frame only; the mask pass is ~45% of an EGL render, so 2-3 buys camera rate.
     """
 
     rate_hz: float = 15.0
@@ -59,6 +61,7 @@ class BridgeConfig:
     real_time_factor: float = 1.0
     renderer: str = "auto"
     publish_ground_truth: bool = True
+    ground_truth_every: int = 1
 
     def validate(self) -> None:
         if not 0.5 <= self.rate_hz <= 90.0:
@@ -86,6 +89,8 @@ class BridgeConfig:
                 raise ConfigError(str(exc)) from exc
         if not 0.0 <= self.real_time_factor <= 20.0:
             raise ConfigError(f"real_time_factor must be in [0, 20] (0 = as fast as possible), got {self.real_time_factor}")
+        if not 1 <= self.ground_truth_every <= 100:
+            raise ConfigError(f"ground_truth_every must be in [1, 100], got {self.ground_truth_every}")
         if self.renderer not in RENDERERS:
             raise ConfigError(f"renderer must be one of {RENDERERS}, got {self.renderer!r}")
 
@@ -116,6 +121,8 @@ PARAMETER_HELP: dict[str, str] = {
     "real_time_factor": "simulated seconds per wall second (0 = as fast as possible)",
     "renderer": "auto (EGL if it loads, else tiny), egl or tiny",
     "publish_ground_truth": "publish /sim/ground_truth/instance_mask and /sim/ground_truth/objects",
+    "ground_truth_every": "segmentation and ground truth on every n-th frame only (1 = every frame; the mask pass "
+                          "costs ~45% of an EGL render)",
 }
 
 
@@ -235,7 +242,8 @@ class SimRunner:
             if self._next_frame < t:  # fell behind by more than a period: skip, do not burst
                 self._next_frame = t + period
             t0 = time.perf_counter()
-            shot = self.wc.render(noise=self.cfg.noise)
+            seg = self.cfg.publish_ground_truth and self.frames % self.cfg.ground_truth_every == 0
+            shot = self.wc.render(noise=self.cfg.noise, segmentation=seg)
             stamp = self.clock_ns()
             self.render_s.append(time.perf_counter() - t0)
             if self.on_frame is not None:

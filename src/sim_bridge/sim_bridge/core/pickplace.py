@@ -49,7 +49,9 @@ class PickPlaceConfig:
     approach_height: pre-grasp height above the object top. lift_height: lift of the
     object bottom above the table while moving (at least carry_clearance above the top of
     every other object). travel_clearance: the empty hand travels this high above the
-    tallest other object before descending onto the pre-grasp pose. grasp_depth: how far below the top the
+    tallest other object before descending onto the pre-grasp pose. plan_clearance: the
+    planner refuses arm configurations (IK at waypoints of the motion) that come this close
+    to another object (pybullet getClosestPoints on the real link geometry). grasp_depth: how far below the top the
     finger tips go (at most 60% of the height). speed/slow_speed: Cartesian speed in free
     space / near contact. control_every: physics steps per IK update (240 Hz / 2 = 120 Hz).
     place_clearance: height of the object bottom above the table at release.
@@ -61,6 +63,7 @@ class PickPlaceConfig:
     lift_height: float = 0.12
     carry_clearance: float = 0.03
     travel_clearance: float = 0.15
+    plan_clearance: float = 0.01
     grasp_depth: float = 0.035
     min_tip_height: float = 0.012
     speed: float = 0.35
@@ -153,7 +156,8 @@ class _Executor:
         for uid in self.others:
             for cp in self.c.getContactPoints(bodyA=self.robot.uid, bodyB=uid):
                 if cp[9] > self.cfg.collision_force:
-                    return f"the arm hit {self._name(uid)}"
+                    link = self.c.getJointInfo(self.robot.uid, cp[3])[12].decode() if cp[3] >= 0 else "panda_link0"
+                    return f"the arm ({link}) hit {self._name(uid)}"
             if self.target_uid is not None:
                 for cp in self.c.getContactPoints(bodyA=self.target_uid, bodyB=uid):
                     if cp[9] > self.cfg.collision_force:
@@ -346,12 +350,42 @@ def pick_place(wc: Workcell, name: str | None, place_xy, place_yaw: float, *, pi
         robot = wc.robot
         plan = None
         cands.sort(key=lambda gd: max(abs(gd[0]), abs(gd[0] + gd[1])) + 0.1 * abs(gd[1]))
+        other_uids = [b.uid for b in wc.bodies.values() if b.uid != uid]
+        blocked: list[str] = []
+
+        def clear() -> bool:
+            # the arm at this configuration (fingers open) keeps cfg.plan_clearance from every other object
+            for ou in other_uids:
+                if wc.client.getClosestPoints(robot.uid, ou, cfg.plan_clearance):
+                    blocked.append(next(n for n, b in wc.bodies.items() if b.uid == ou))
+                    return False
+            return True
+
+        def waypoints(g: float, d: float):
+            for s in (0.0, 0.5, 1.0):  # the vertical descent onto the object
+                yield pre_p + s * (grasp_p - pre_p), g, "pick"
+            yield lift_p, g, "pick"
+            for s in (0.33, 0.66, 1.0):  # the carry, turning the wrist
+                yield lift_p + s * (above_place - lift_p), g + s * d, "place"
+            for s in (0.5, 1.0):  # the descent onto the target
+                yield above_place + s * (place_p - above_place), g + d, "place"
+
+        stages: list[str] = []
         for g, d in cands[:6]:
-            ok = all(robot.ik_checked(p, _down(y)) is not None
-                     for p, y in ((pre_p, g), (grasp_p, g), (lift_p, g), (above_place, g + d), (place_p, g + d)))
-            if ok:
+            for p, y, stage in waypoints(g, d):
+                n_blocked = len(blocked)
+                if robot.ik_checked(p, _down(y), check=clear) is None:
+                    if len(blocked) > n_blocked:
+                        stages.append(stage)
+                    break
+            else:
                 plan = (g, d)
                 break
+        if plan is None and blocked:
+            return PickPlaceResult(False, FailureReason.COLLISION, f"every arm configuration that reaches {name or 'the object'} "
+                                   f"and the target comes within {cfg.plan_clearance * 100:.0f} cm of {blocked[-1]}",
+                                   object_name=name, phases=phases,
+                                   stage="pick" if stages and all(st == "pick" for st in stages) else "place")
         if plan is None:
             return PickPlaceResult(False, FailureReason.UNREACHABLE, f"no arm configuration reaches {name or 'the object'} "
                                    f"and the target {place_xy.round(3).tolist()} from above", object_name=name, phases=phases)

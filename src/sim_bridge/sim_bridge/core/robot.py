@@ -125,9 +125,11 @@ class Panda:
         return pose
 
     def ik_checked(self, position, quaternion, rest: np.ndarray | None = None, tol: float = 0.005,
-                   rot_tol: float = 0.05) -> np.ndarray | None:
+                   rot_tol: float = 0.05, check=None) -> np.ndarray | None:
         """IK whose forward kinematics is within ``tol`` metres and ``rot_tol`` rad of the
-        target, or None (unreachable). Iterates IK from its own solution a few times."""
+        target, or None (unreachable). Iterates IK from its own solution a few times.
+        ``check()`` (optional) runs while the joints are at the solution (fingers open) and
+        returns False to refuse it (e.g. a collision test with getClosestPoints)."""
         from workcell.geometry import geodesic_angle, quaternion_to_matrix
 
         saved = self.joint_positions()
@@ -143,7 +145,13 @@ class Panda:
                 err = np.linalg.norm(p - np.asarray(position))
                 rerr = geodesic_angle(quaternion_to_matrix(o), quaternion_to_matrix(quaternion))
                 if err < tol and rerr < rot_tol:
-                    ok = True
+                    if check is not None:
+                        for j in FINGER_JOINTS:
+                            self.c.resetJointState(self.uid, j, FINGER_MAX)
+                        self.c.performCollisionDetection()
+                        ok = bool(check())
+                    else:
+                        ok = True
                     break
         finally:
             for k, j in enumerate(ARM_JOINTS + FINGER_JOINTS):

@@ -88,6 +88,7 @@ class SimFrame:
     instance_mask: (H, W) uint16, 0 = background/table/robot, k = ObjectState.mask_id.
     robot_mask: (H, W) bool, pixels of the Panda. objects: ground truth at render time.
     joint_positions: Panda joints (7 arm + 2 fingers) at render time. sim_time: seconds.
+    has_masks: False when rendered with segmentation=False (masks are then empty).
     """
 
     frame: RGBDFrame
@@ -97,6 +98,7 @@ class SimFrame:
     objects: list[ObjectState]
     joint_positions: np.ndarray
     sim_time: float
+    has_masks: bool = True
 
 
 @dataclass
@@ -375,37 +377,44 @@ class Workcell:
         parts.append(np.round(self._robot().joint_positions(), 6).tobytes())
         return b"".join(parts)
 
-    def render_raw(self, camera: CameraConfig | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def render_raw(self, camera: CameraConfig | None = None, segmentation: bool = True
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
         """(rgb uint8, clean depth float32 m (0 = nothing within far), segmentation int32
-        (pybullet body uid, -1 none), T_world_camera) without noise."""
+        (pybullet body uid, -1 none; None when not asked for), T_world_camera) without noise.
+        The segmentation is a second render pass on the EGL path (about 45% of the time)."""
         with self.lock:
             cam = camera or self.cfg.camera
             cam.validate()
             T = self.camera_pose(cam)
             key = self._scene_key(cam, T) if self.cfg.reuse_static_renders else None
             if key is not None and self._render_cache is not None and self._render_cache[0] == key:
-                return self._render_cache[1]
+                cached = self._render_cache[1]
+                if cached[2] is not None or not segmentation:
+                    return cached
+            flags = 0 if segmentation else pybullet.ER_NO_SEGMENTATION_MASK
             out = self.client.getCameraImage(cam.width, cam.height, view_gl(T), cam.projection_gl(),
-                                             renderer=self._renderer_flag, shadow=0,
+                                             renderer=self._renderer_flag, shadow=0, flags=flags,
                                              lightDirection=[0.4, 0.2, 1.0])
             H, W = cam.height, cam.width
             rgb = np.asarray(out[2], dtype=np.uint8).reshape(H, W, 4)[:, :, :3].copy()
             zbuf = np.asarray(out[3], dtype=np.float32).reshape(H, W)
-            seg = np.asarray(out[4], dtype=np.int32).reshape(H, W)
+            seg = np.asarray(out[4], dtype=np.int32).reshape(H, W) if segmentation else None
             depth = cam.depth_from_buffer(zbuf)
             res = (rgb, depth, seg, T)
             if key is not None:
                 self._render_cache = (key, res)
             return res
 
-    def render(self, camera: CameraConfig | None = None, noise: bool = True) -> SimFrame:
+    def render(self, camera: CameraConfig | None = None, noise: bool = True, segmentation: bool = True) -> SimFrame:
         """Render colour, depth (after the noise model when ``noise``) and ground truth.
 
         Noise is drawn from a generator seeded by (SimConfig.seed, scene seed, index of
-        this render since reset), so the same calls give bit-identical images."""
+        this render since reset), so the same calls give bit-identical images.
+        ``segmentation=False`` skips the mask pass: instance_mask and robot_mask are then
+        all zero / False (SimFrame.has_masks False)."""
         with self.lock:
             cam = camera or self.cfg.camera
-            rgb, depth, seg, T = self.render_raw(cam)
+            rgb, depth, seg, T = self.render_raw(cam, segmentation)
             model = cam.model_record()
             clean = clean_depth(depth, cam.depth_min, cam.depth_max)
             if noise:
@@ -416,12 +425,18 @@ class Workcell:
             else:
                 depth_out, rgb_out = clean, rgb
             self._render_count += 1
-            mask = np.zeros(seg.shape, np.uint16)
-            for b in self.bodies.values():
-                mask[seg == b.uid] = b.mask_id
-            robot_mask = seg == self._robot().uid
+            mask = np.zeros(depth.shape, np.uint16)
+            if seg is not None:
+                lut = np.zeros(max([b.uid for b in self.bodies.values()] + [self._robot().uid]) + 2, np.uint16)
+                for b in self.bodies.values():
+                    lut[b.uid + 1] = b.mask_id
+                mask = lut[np.clip(seg + 1, 0, len(lut) - 1)]
+                robot_mask = seg == self._robot().uid
+            else:
+                robot_mask = np.zeros(depth.shape, bool)
             frame = RGBDFrame(rgb_out, depth_out, model, T.copy(), int(round(self.sim_time * 1e9)))
-            return SimFrame(frame, clean, mask, robot_mask, self.objects(), self._robot().joint_positions(), self.sim_time)
+            return SimFrame(frame, clean, mask, robot_mask, self.objects(), self._robot().joint_positions(), self.sim_time,
+                            seg is not None)
 
     # --- robot ----------------------------------------------------------------------------
     def pick_place(self, name: str | None = None, place_xy=(0.0, 0.0), place_yaw: float = 0.0, *,
