@@ -107,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from workcell.bags.info import bag_stats
+    from workcell.env import ros_environment
 
     bin_dir = Path(sys.executable).parent
     work = Path(args.bag_dir) if args.bag_dir else Path(tempfile.mkdtemp(prefix="bench_record_"))
@@ -195,6 +196,8 @@ def run(args: argparse.Namespace) -> int:
         "recorder_cpu_s": rec_cpu,
         "recorder_cpu_percent_of_one_core": 100.0 * rec_cpu / wall if wall > 0 else 0.0,
         "recorder_exit_code": rec_rc,
+        "fastdds_profile": ros_environment().get("FASTRTPS_DEFAULT_PROFILES_FILE", ""),
+        "niceness": os.nice(0),
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
                     "load_average_at_end": os.getloadavg()},
         "wall_s": wall,
@@ -217,7 +220,9 @@ def _markdown(r: dict) -> str:
         "",
         f"`{r['command'].strip()}`: {c['width']}x{c['height']} RGB-D at {c['rate_hz']:g} Hz for {c['duration_s']:g} s, "
         f"QoS {c['qos']}, compression {c['compression']}; publisher and recorder in separate processes "
-        f"on {r['machine']['cpus']} CPUs (load average at the end {r['machine']['load_average_at_end'][0]:.1f}).",
+        f"on {r['machine']['cpus']} CPUs shared with other work (load average at the end "
+        f"{r['machine']['load_average_at_end'][0]:.1f}; niceness {r['niceness']}; Fast DDS profile "
+        f"`{Path(r['fastdds_profile']).name or 'default'}`).",
         "",
         "| topic | published | received | written | in bag (rosbags) | dropped |",
         "|---|---|---|---|---|---|",

@@ -197,10 +197,15 @@ def main(argv: list[str] | None = None) -> int:
 
     from workcell.env import apply_ros_environment
 
+    args = sys.argv if argv is None else argv
+    own = args[1 : args.index("--ros-args")] if "--ros-args" in args else args[1:]
+    if any(a in ("-h", "--help") for a in own):
+        print(f"usage: player --ros-args -p bag:=DIR [-p rate:=1.0 -p loop:=true -p clock:=true ...]\n\n{__doc__}")
+        return 0
     apply_ros_environment()
     import rclpy
 
-    rclpy.init(args=sys.argv if argv is None else argv)
+    rclpy.init(args=args)
     probe = rclpy.create_node("player_params", allow_undeclared_parameters=True,
                               automatically_declare_parameters_from_overrides=True)
     get = probe.get_parameter_or

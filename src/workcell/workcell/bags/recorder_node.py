@@ -248,6 +248,8 @@ class RecorderNode(Node):
             self.get_logger().warning(text)
 
     def _log_stats(self) -> None:
+        if self.session.error is not None:
+            self._warn_once("", "writer", f"the bag writer stopped: {self.session.error} (messages are dropped)")
         s = self.session.stats.as_dict()
         self.get_logger().info(
             f"{len(self._subs)} topics, received {s['received_total']}, written {s['written_total']}, "
@@ -279,9 +281,21 @@ class RecorderNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Console script ``recorder``: parameters from --ros-args (see the module docstring)."""
+    import sys
+
     from workcell.ros.runner import spin_node
 
-    return spin_node(RecorderNode, argv)
+    args = sys.argv if argv is None else argv
+    if _wants_help(args):
+        print(f"usage: recorder --ros-args -p output:=DIR -p all:=true [-p topics:=...] ...\n\n{__doc__}")
+        return 0
+    return spin_node(RecorderNode, args)
+
+
+def _wants_help(argv: list[str]) -> bool:
+    own = argv[1 : argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    return any(a in ("-h", "--help") for a in own)
 
 
 if __name__ == "__main__":

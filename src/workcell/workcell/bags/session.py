@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from workcell.bags.writer import BagWriter, BagWriterConfig, TopicInfo
+from workcell.errors import BagError
 
 
 @dataclass
@@ -96,13 +97,21 @@ class RecordingSession:
         if self._thread is not None:
             self._queue.put(_STOP)
             self._thread.join()
-        self.bag.close()
+        try:
+            self.bag.close()
+        except OSError as exc:
+            self._error = self._error or exc
         self.stats.flushed_messages = self.bag.messages_flushed
         self.stats.flushed = dict(self.bag.flushed_counts)
         self._write_status(final=True)
         if self._error is not None:
-            raise self._error
+            raise BagError(f"{self.bag.path}: writing the bag failed: {self._error}") from None
         return self.stats
+
+    @property
+    def error(self) -> BaseException | None:
+        """The exception that stopped the writer thread (disk full, ...), if any."""
+        return self._error
 
     # --- producer side (callbacks) -----------------------------------------------------
     def add_topic(self, topic: TopicInfo) -> None:
