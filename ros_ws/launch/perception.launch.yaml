@@ -1,0 +1,30 @@
+# DreamUp3D perception: RGB-D frames in, object masks, minimum-volume boxes in `world`, latents out.
+#   workcell launch ros_ws/launch/perception.launch.yaml mode:=obpose
+#   ros2 launch ros_ws/launch/perception.launch.yaml          (on a ROS 2 Jazzy machine)
+# Parameters come from $(dirname)/../config/dreamup3d.yaml; the args below override them.
+launch:
+- arg:
+    name: checkpoint
+    default: ""
+    description: "DreamUp3D checkpoint (model.pt or its directory); empty = the shipped models/dreamup3d_cpu"
+- arg:
+    name: mode
+    default: "dreamup3d"
+    description: "dreamup3d (shape completion) or obpose (boxes from observed points only)"
+- arg:
+    name: threads
+    default: "1"
+    description: "torch threads for inference"
+- node:
+    pkg: dreamup3d_perception
+    exec: dreamup3d_perception
+    name: dreamup3d_perception
+    output: screen
+    param:
+    - from: "$(dirname)/../config/dreamup3d.yaml"
+    - name: checkpoint
+      value: "$(var checkpoint)"
+    - name: mode
+      value: "$(var mode)"
+    - name: threads
+      value: "$(var threads)"

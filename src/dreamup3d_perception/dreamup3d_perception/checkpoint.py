@@ -1,0 +1,74 @@
+"""Checkpoints: ``{"config": dict, "state_dict": ...}`` saved with torch.save, loaded with weights_only=True.
+
+Training checkpoints additionally hold the optimiser state and progress (``train_state``) so a run resumes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from dreamup3d_perception.config import DreamUp3DConfig, check_compatible, get_preset
+from dreamup3d_perception.model import DreamUp3D
+from workcell.errors import CheckpointError
+
+# repository root / models / dreamup3d_cpu
+DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[3] / "models" / "dreamup3d_cpu"
+
+
+def save_checkpoint(path: str | Path, model: DreamUp3D, extra: dict[str, Any] | None = None) -> None:
+    """Atomically write model.pt (and config.json beside it)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload: dict[str, Any] = {"config": model.cfg.to_dict(), "state_dict": model.state_dict()}
+    if extra:
+        payload.update(extra)
+    tmp = path.with_suffix(".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+    (path.parent / "config.json").write_text(json.dumps(model.cfg.to_dict(), indent=2) + "\n")
+
+
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    if path.is_dir():
+        path = path / "model.pt"
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no checkpoint file")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 (torch raises many types for corrupt files)
+        raise CheckpointError(f"{path}: unreadable checkpoint ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(payload, dict) or "config" not in payload or "state_dict" not in payload:
+        raise CheckpointError(f"{path}: not a DreamUp3D checkpoint (missing config/state_dict)")
+    return payload
+
+
+def load_model(path: str | Path | None = None, preset: str | None = None, overrides: dict[str, Any] | None = None
+               ) -> DreamUp3D:
+    """Build the model from a checkpoint; refuse it (CheckpointError) if it does not match its preset.
+
+    overrides: inference-only options, e.g. {"object": {"shape_completion": False}} for the ObPose mode.
+    """
+    payload = read_checkpoint(path or DEFAULT_MODEL_DIR)
+    cfg = DreamUp3DConfig.from_dict(payload["config"])
+    claimed = preset or cfg.preset
+    if claimed in ("cpu", "gpu", "test"):
+        check_compatible(cfg, get_preset(claimed))
+    for sec, vals in (overrides or {}).items():
+        sub = getattr(cfg, sec)
+        for k, v in vals.items():
+            if not hasattr(sub, k):
+                raise CheckpointError(f"unknown option {sec}.{k}")
+            setattr(sub, k, v)
+    model = DreamUp3D(cfg)
+    try:
+        model.load_state_dict(payload["state_dict"])
+    except RuntimeError as exc:
+        raise CheckpointError(f"checkpoint weights do not fit the {cfg.preset!r} network: {exc}") from exc
+    model.eval()
+    return model

@@ -1,0 +1,217 @@
+"""Configuration of the DreamUp3D / ObPose model, its preprocessing and its training.
+
+One documented dataclass per component and the named presets in ONE dict (``PRESETS``):
+- ``cpu``: what ships (models/dreamup3d_cpu), designed for about 1-2 hours of training on 2 CPU cores;
+- ``gpu``: the larger, thesis-like configuration (not trained in this project: no accelerator was lent);
+- ``test``: a shrunk config for the unit tests (a few seconds per step on CPU).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from workcell.errors import CheckpointError, ConfigError
+
+
+@dataclass
+class PreprocessConfig:
+    """Depth -> point cloud -> the model's input set (thesis 6.3.1)."""
+
+    n_points: int = 512  # N: foreground points fed to the backbone
+    n_bg_points: int = 128  # table (plane) points fed to the background encoder
+    pixel_stride: int = 2  # deproject every stride-th pixel of large frames (640x480 -> 320x240)
+    max_raw_points: int = 40000  # random subset of the deprojected cloud used for plane fitting
+    workspace_min: tuple[float, float, float] = (-0.45, -0.45, -0.05)  # crop box in the table frame (m)
+    workspace_max: tuple[float, float, float] = (0.45, 0.45, 0.45)
+    plane_threshold_m: float = 0.006  # RANSAC inlier distance to the table plane
+    plane_iterations: int = 150  # RANSAC hypotheses
+    fg_height_m: float = 0.008  # points higher than this above the plane are foreground candidates
+    outlier_k: int = 8  # statistical outlier removal: neighbours
+    outlier_std: float = 2.5  # ... and the std-ratio threshold
+    dbscan_eps_m: float = 0.02  # DBSCAN noise removal on the foreground (noise label -1 is dropped)
+    dbscan_min_points: int = 4
+    fg_min_points: int = 30  # fewer foreground points than this = an empty scene
+
+
+@dataclass
+class BackboneConfig:
+    """KPConv-style point U-Net (thesis 6.3.1; light version of the ObPose encoder)."""
+
+    channels: tuple[int, ...] = (24, 48, 64)  # per level; level i has N / stride^i points
+    stride: int = 4  # farthest-point downsampling factor between levels
+    n_neighbors: int = 12  # kNN neighbourhood of each KPConv
+    n_kernel_points: int = 15  # one at the centre, the rest on a shell
+    radius_m: float = 0.025  # kernel radius at level 0, doubling per level
+    out_dim: int = 64  # D of zeta
+
+
+@dataclass
+class SegmentationConfig:
+    """IC-SBP (thesis 6.3.2 / eq. 5.1-5.3)."""
+
+    n_slots: int = 5  # object slots (besides background m_0 and the redundant scope m_K)
+    embed_dim: int = 5  # learned colour-embedding channels (semi-convolution, gate initialised at 0)
+    position_scale_m: float = 0.25  # position term of the embedding: (p + offset) / scale
+    kernel: str = "gaussian"  # alpha = exp(-||c - c_seed||^2 / sigma)
+    min_points: int = 20  # slots with fewer (argmax) points are not objects
+    scope_eps: float = 1e-6
+
+
+@dataclass
+class ObjectConfig:
+    """Object/shape/background encoders and tri-plane GRAFs (thesis 6.3.3-6.3.4)."""
+
+    feat_dim: int = 32  # zeta^feat channels
+    z_dim: int = 32  # z_k (object latent, a Gaussian)
+    e_dim: int = 32  # e_k (shape-completion embedding)
+    z_bg_dim: int = 16  # z_bg
+    enc_hidden: int = 64  # PointNet-style encoder width
+    plane_res: int = 16  # tri-plane resolution R (R x R per plane)
+    plane_channels: int = 8  # channels per plane
+    dec_hidden: int = 48  # GRAF MLP width
+    box_size_m: float = 0.28  # b of eq. 6.1: side of the cube in which an object GRAF lives
+    voxels: int = 8  # S: shape voxels per side (S^3 in the object cube)
+    occupancy_threshold: float = 0.5  # phi_T of eq. 6.3
+    bg_thickness_m: float = 0.008  # the background GRAF is a slab of this half-thickness around the plane
+    so3_level_train: int = 1  # HEALPix SO(3) grid level in training (576 rotations)
+    so3_level_infer: int = 2  # ... and at inference (4,608 rotations), then a local refinement
+    box_beta: float = 0.01  # tolerance of the minimum-volume rule
+    box_refine_steps: int = 4  # local refinement rounds around the chosen grid rotation (0 = off)
+    shape_completion: bool = True  # False = the ObPose baseline (box from observed points only)
+    drop_observed: float = 0.0  # at inference, drop this fraction of observed points before the box search (Table 6.3)
+
+
+@dataclass
+class LossConfig:
+    """Weights of the loss terms (thesis eq. 6.6-6.9 + sparsity + KL)."""
+
+    sigma_std: float = 0.1  # colour likelihood std (rgb in [0, 1])
+    w_obs: float = 1.0
+    w_empty: float = 1.0
+    w_shape: float = 1.0
+    w_att: float = 5.0
+    w_sparsity: float = 0.1
+    w_kl: float = 1e-3
+    w_scope: float = 0.5  # leftover scope penalty (ObPose eq. 5.12)
+    rho_empty: float = 1.0  # density of the empty-space samples (uniform along the ray)
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation schedule and sampling of the training queries."""
+
+    batch_size: int = 4
+    lr: float = 4e-4
+    max_iters: int = 20000
+    n_surface: int = 512  # surface queries per sample, drawn from ALL views of the scene
+    n_empty: int = 256  # empty-space queries along camera rays, all views
+    n_sparsity: int = 128  # random workspace points for the sparsity loss
+    bf16: bool = True  # autocast the backbone and GRAFs in bf16 on CPU (IC-SBP stays fp32)
+    threads: int = 1
+    seed: int = 0
+    val_every_s: float = 300.0
+    ckpt_every_s: float = 180.0
+    val_scenes: int = 20
+    grad_clip: float = 5.0
+
+
+@dataclass
+class DreamUp3DConfig:
+    """Everything that defines one model (saved in checkpoints and checked on load)."""
+
+    preset: str = "cpu"
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    object: ObjectConfig = field(default_factory=ObjectConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> DreamUp3DConfig:
+        try:
+            parts = {}
+            for f in dataclasses.fields(DreamUp3DConfig):
+                if f.name == "preset":
+                    continue
+                cls = {"preprocess": PreprocessConfig, "backbone": BackboneConfig, "segmentation": SegmentationConfig,
+                       "object": ObjectConfig, "loss": LossConfig, "train": TrainConfig}[f.name]
+                sub = dict(d.get(f.name, {}))
+                for k, v in list(sub.items()):
+                    if isinstance(v, list):
+                        sub[k] = tuple(v)
+                parts[f.name] = cls(**sub)
+            return DreamUp3DConfig(preset=str(d.get("preset", "custom")), **parts)
+        except (TypeError, KeyError) as exc:
+            raise CheckpointError(f"checkpoint config is not a DreamUp3D config: {exc}") from exc
+
+
+# Fields that change the network's tensors: a checkpoint must agree on these with the preset it claims.
+ARCH_SECTIONS = ("backbone", "segmentation", "object")
+ARCH_EXEMPT = {("object", "shape_completion"), ("object", "drop_observed"), ("object", "so3_level_infer"),
+               ("object", "box_refine_steps"), ("segmentation", "min_points")}
+
+
+def _cpu() -> DreamUp3DConfig:
+    return DreamUp3DConfig(preset="cpu")
+
+
+def _gpu() -> DreamUp3DConfig:
+    # Thesis-like sizes (ObPose release: 16k points, 16-32-64-64 KPConv, z 32+32; 8-layer NeRF 128 wide).
+    return DreamUp3DConfig(
+        preset="gpu",
+        preprocess=PreprocessConfig(n_points=4096, n_bg_points=1024, pixel_stride=1),
+        backbone=BackboneConfig(channels=(64, 128, 128, 256), stride=4, n_neighbors=24, out_dim=128),
+        segmentation=SegmentationConfig(n_slots=6, embed_dim=8),
+        object=ObjectConfig(feat_dim=64, z_dim=64, e_dim=64, z_bg_dim=32, enc_hidden=256, plane_res=32,
+                            plane_channels=32, dec_hidden=128, voxels=24, so3_level_train=2, so3_level_infer=3),
+        train=TrainConfig(batch_size=8, max_iters=100000, n_surface=4096, n_empty=2048, n_sparsity=1024,
+                          bf16=False, threads=8, val_every_s=1800.0, ckpt_every_s=900.0, val_scenes=200),
+    )
+
+
+def _test() -> DreamUp3DConfig:
+    return DreamUp3DConfig(
+        preset="test",
+        preprocess=PreprocessConfig(n_points=256, n_bg_points=64, fg_min_points=10),
+        backbone=BackboneConfig(channels=(16, 32), stride=4, n_neighbors=8, n_kernel_points=7, out_dim=32),
+        segmentation=SegmentationConfig(n_slots=3, embed_dim=3, min_points=5),
+        object=ObjectConfig(feat_dim=16, z_dim=8, e_dim=8, z_bg_dim=4, enc_hidden=32, plane_res=8, plane_channels=4,
+                            dec_hidden=16, voxels=6, so3_level_train=0, so3_level_infer=1, box_refine_steps=1),
+        train=TrainConfig(batch_size=2, lr=2e-3, max_iters=20, n_surface=128, n_empty=64, n_sparsity=32, bf16=False,
+                          val_every_s=1e9, ckpt_every_s=1e9, val_scenes=2),
+    )
+
+
+PRESETS: dict[str, Any] = {"cpu": _cpu, "gpu": _gpu, "test": _test}
+
+
+def get_preset(name: str) -> DreamUp3DConfig:
+    """A fresh copy of a named preset."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown dreamup3d preset {name!r}; known: {', '.join(PRESETS)}")
+    return PRESETS[name]()
+
+
+def check_compatible(saved: DreamUp3DConfig, expected: DreamUp3DConfig) -> None:
+    """Raise CheckpointError when two configs disagree on anything that shapes the network."""
+    a, b = saved.to_dict(), expected.to_dict()
+    diffs = []
+    for sec in ARCH_SECTIONS:
+        for k, v in b[sec].items():
+            if (sec, k) in ARCH_EXEMPT:
+                continue
+            va = a[sec].get(k)
+            if isinstance(va, list):
+                va = tuple(va)
+            if isinstance(v, list):
+                v = tuple(v)
+            if va != v:
+                diffs.append(f"{sec}.{k}: checkpoint {va!r} vs preset {v!r}")
+    if diffs:
+        raise CheckpointError(f"checkpoint was trained with another config than preset {expected.preset!r}: " + "; ".join(diffs))

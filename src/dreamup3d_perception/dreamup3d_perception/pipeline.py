@@ -1,0 +1,215 @@
+"""DreamUp3D / ObPose as a perception pipeline: RGBDFrame -> SceneEstimate.
+
+    from workcell.pipelines import make_pipeline
+    pipe = make_pipeline("dreamup3d")            # loads models/dreamup3d_cpu/model.pt
+    est = pipe.process(frame)                    # instance mask (input size), boxes in world, z_k latents
+
+Object ids are stable over the frames of a static scene: each frame's objects are matched to the
+previous frame's (Hungarian on box-centre distance, then latent cosine) until ``reset()``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
+
+from dreamup3d_perception.checkpoint import load_model
+from dreamup3d_perception.model import Batch, DreamUp3D, Views, occupancy
+from dreamup3d_perception.preprocess import ModelInput, in_workspace, prepare_input, to_table, validate_frame
+from workcell.geometry import deproject_depth
+from workcell.records import ObjectEstimate, Pose, RGBDFrame, SceneEstimate
+
+
+@dataclass
+class PipelineConfig:
+    """Inference options of the pipeline (the network itself is fixed by the checkpoint)."""
+
+    label_radius_m: float = 0.02  # a foreground pixel takes the label of the nearest model point within this
+    pixel_fg_height_m: float = 0.004  # pixels this high above the table (and near a model point) are labelled
+    hole_fill_px_at_128: float = 3.0  # pixels without depth take the nearest label within this (scaled by width / 128)
+    min_pixels: int = 30  # objects with fewer mask pixels are dropped
+    match_radius_m: float = 0.06  # id matching: largest centre displacement between frames
+    reconstruct: bool = False  # also decode each object's occupied voxels (ObjectEstimate.points)
+    recon_voxels: int = 24  # voxels per side of the decoded box
+    seed: int = 0  # seeds of IC-SBP are sampled from a generator seeded with this at every frame
+    threads: int = 1
+
+
+def frame_batch(mi: ModelInput, frame: RGBDFrame) -> Batch:
+    t = lambda x: torch.as_tensor(np.asarray(x, np.float32))[None]  # noqa: E731
+    T_wc = frame.T_world_camera if frame.T_world_camera is not None else np.eye(4)
+    T_ct = np.linalg.inv(T_wc) @ mi.T_world_table
+    views = Views(depth=t(frame.depth)[:, None], K=t(frame.camera.K)[:, None], T_cam_table=t(T_ct)[:, None])
+    return Batch(points=t(mi.points), colors=t(mi.colors), bg_points=t(mi.bg_points), bg_colors=t(mi.bg_colors),
+                 views=views)
+
+
+class DreamUp3DPipeline:
+    """process(frame) -> SceneEstimate; reset() forgets the object ids."""
+
+    def __init__(self, model: DreamUp3D, mode: str = "dreamup3d", config: PipelineConfig | None = None):
+        self.model = model
+        self.name = mode
+        self.cfg = config or PipelineConfig()
+        self._prev: list[tuple[str, np.ndarray, np.ndarray]] = []  # (id, centre world, latent)
+        self._next_id = 1
+
+    def reset(self) -> None:
+        self._prev = []
+        self._next_id = 1
+
+    # -------------------------------------------------------------- ids
+    def _assign_ids(self, centres: list[np.ndarray], latents: list[np.ndarray]) -> list[str]:
+        ids: list[str | None] = [None] * len(centres)
+        if self._prev and centres:
+            C = np.array([[np.linalg.norm(c - p[1]) for p in self._prev] for c in centres])
+            L = np.array([[1.0 - float(z @ p[2] / (np.linalg.norm(z) * np.linalg.norm(p[2]) + 1e-9))
+                           for p in self._prev] for z in latents])
+            cost = C + 0.02 * L
+            rows, cols = linear_sum_assignment(cost)
+            for r, c in zip(rows, cols):
+                if C[r, c] <= self.cfg.match_radius_m:
+                    ids[r] = self._prev[c][0]
+        for i in range(len(ids)):
+            if ids[i] is None:
+                ids[i] = str(self._next_id)
+                self._next_id += 1
+        self._prev = [(i, c, z) for i, c, z in zip(ids, centres, latents)]
+        return [str(i) for i in ids]
+
+    # -------------------------------------------------------------- main
+    def process(self, frame: RGBDFrame) -> SceneEstimate:
+        torch.set_num_threads(self.cfg.threads)
+        t0 = time.perf_counter()
+        validate_frame(frame)
+        pcfg = self.model.cfg.preprocess
+        rng = np.random.default_rng(self.cfg.seed)
+        mi = prepare_input(frame, pcfg, rng)
+        timings = {"preprocess": time.perf_counter() - t0}
+        H, W = frame.depth.shape
+        mask = np.zeros((H, W), np.uint16)
+        if mi.n_fg == 0:
+            timings["total"] = time.perf_counter() - t0
+            return SceneEstimate(stamp_ns=frame.stamp_ns, instance_mask=mask, objects=[], timings=timings)
+        batch = frame_batch(mi, frame)
+        g = torch.Generator().manual_seed(self.cfg.seed)
+        t1 = time.perf_counter()
+        out = self.model.infer(batch, g)
+        timings["model"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        labels = out["labels"][0].copy()  # (N,) slot index 1..S, 0 = background
+        poses = out["poses"]
+        # points left to the redundant scope or to a slot too small to be an object join the nearest object
+        orphan = (labels == 0) & (out["raw_labels"][0] != 0)
+        if orphan.any() and (labels > 0).any():
+            _, j = cKDTree(mi.points[labels > 0]).query(mi.points[orphan], k=1)
+            labels[orphan] = labels[labels > 0][j]
+        # label every foreground pixel at the input resolution by its nearest model point
+        pts_cam, idx = deproject_depth(frame.depth, frame.camera, stride=1)
+        T_wc = frame.T_world_camera if frame.T_world_camera is not None else np.eye(4)
+        pts_w = pts_cam @ T_wc[:3, :3].T + T_wc[:3, 3]
+        pt = to_table(pts_w, mi.T_world_table)
+        fg = in_workspace(pt, pcfg) & (pt[:, 2] > self.cfg.pixel_fg_height_m)
+        d, nn = cKDTree(mi.points).query(pt[fg], k=1, distance_upper_bound=self.cfg.label_radius_m)
+        hit = np.isfinite(d)
+        pix_lab = np.zeros(len(pt), np.int64)
+        fg_idx = np.flatnonzero(fg)
+        pix_lab[fg_idx[hit]] = labels[nn[hit]]
+        slot_img = np.zeros(H * W, np.int64)
+        slot_img[idx] = pix_lab
+        slot_img = self._fill_holes(slot_img.reshape(H, W), frame.depth).reshape(-1)
+        objects: list[ObjectEstimate] = []
+        centres, latents, slots = [], [], []
+        S = self.model.cfg.segmentation.n_slots
+        for s in range(1, S + 1):
+            if not poses.valid[0, s - 1] or (slot_img == s).sum() < self.cfg.min_pixels:
+                slot_img[slot_img == s] = 0
+                continue
+            T_to = np.eye(4)
+            T_to[:3, :3], T_to[:3, 3] = poses.R[0, s - 1], poses.T[0, s - 1]
+            T_wo = mi.T_world_table @ T_to
+            centres.append(T_wo[:3, 3])
+            latents.append(out["z"][0, s - 1].astype(np.float32))
+            slots.append((s, T_wo))
+        ids = self._assign_ids(centres, latents)
+        recon = self.reconstruct(out, mi) if self.cfg.reconstruct else {}
+        for k, ((s, T_wo), oid) in enumerate(zip(slots, ids)):
+            mask_id = k + 1
+            mask.reshape(-1)[slot_img == s] = mask_id
+            objects.append(ObjectEstimate(
+                id=oid, mask_id=mask_id, score=float((labels == s).mean()), pose=Pose.from_matrix(T_wo),
+                size=poses.size[0, s - 1].astype(float), latent=latents[k], class_id="",
+                points=recon.get(s)))
+        timings["postprocess"] = time.perf_counter() - t2
+        timings["total"] = time.perf_counter() - t0
+        extras = {"T_world_table": mi.T_world_table}
+        return SceneEstimate(stamp_ns=frame.stamp_ns, instance_mask=mask, objects=objects, timings=timings, extras=extras)
+
+    def _fill_holes(self, lab: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Pixels with no depth return take the label of the nearest labelled pixel within a small radius."""
+        from scipy.ndimage import distance_transform_edt
+
+        holes = ~(np.isfinite(depth) & (depth > 0))
+        if not holes.any() or not (lab > 0).any():
+            return lab
+        r = self.cfg.hole_fill_px_at_128 * lab.shape[1] / 128.0
+        dist, (iy, ix) = distance_transform_edt(lab == 0, return_indices=True)
+        fill = holes & (dist <= r)
+        out = lab.copy()
+        out[fill] = lab[iy[fill], ix[fill]]
+        return out
+
+    @torch.no_grad()
+    def reconstruct(self, out: dict[str, Any], mi: ModelInput) -> dict[int, np.ndarray]:
+        """Occupied voxels (phi > phi_T) of each object-GRAF in its box (x1.3), plus its observed points, in world."""
+        m, ob = self.model, self.model.cfg.object
+        poses = out["poses"]
+        n = self.cfg.recon_voxels
+        g = (np.arange(n) + 0.5) / n - 0.5
+        grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)  # (n^3, 3) in [-0.5, 0.5]
+        res: dict[int, np.ndarray] = {}
+        labels = out["labels"][0]
+        for s in range(1, m.cfg.segmentation.n_slots + 1):
+            if not poses.valid[0, s - 1]:
+                continue
+            R, T, size = poses.R[0, s - 1], poses.T[0, s - 1], np.maximum(poses.size[0, s - 1], 0.02)
+            q = (grid * size * 1.3) @ R.T + T  # table frame
+            q = q[q[:, 2] > 0.0]
+            qt = torch.as_tensor(q, dtype=torch.float32)[None]
+            z = out["z_t"][:, s - 1:s]
+            logit, _ = m.graf(m.obj_graf, z, m._canon(qt, out["T_t"][:, s - 1:s], out["R_t"][:, s - 1:s]))
+            occ = occupancy(logit[0, 0]).numpy() > ob.occupancy_threshold
+            pts = np.concatenate([q[occ], mi.points[labels == s]], 0)
+            res[s] = (pts @ mi.T_world_table[:3, :3].T + mi.T_world_table[:3, 3]).astype(np.float32)
+        return res
+
+
+def _make(mode: str, checkpoint: str | Path | None = None, n_points: int | None = None, n_slots: int | None = None,
+          drop_observed: float | None = None, reconstruct: bool = False, seed: int = 0, threads: int = 1,
+          **_: Any) -> DreamUp3DPipeline:
+    overrides: dict[str, dict[str, Any]] = {"object": {"shape_completion": mode == "dreamup3d"}}
+    if drop_observed is not None:
+        overrides["object"]["drop_observed"] = float(drop_observed)
+    if n_points:
+        overrides["preprocess"] = {"n_points": int(n_points)}
+    model = load_model(checkpoint, overrides=overrides)
+    if n_slots and n_slots != model.cfg.segmentation.n_slots:
+        model.cfg.segmentation.n_slots = int(n_slots)  # IC-SBP has no per-slot weights: K may change at inference
+    return DreamUp3DPipeline(model, mode, PipelineConfig(reconstruct=reconstruct, seed=seed, threads=threads))
+
+
+def make_dreamup3d(**options: Any) -> DreamUp3DPipeline:
+    """The DreamUp3D pipeline (shape completion before the box search)."""
+    return _make("dreamup3d", **options)
+
+
+def make_obpose(**options: Any) -> DreamUp3DPipeline:
+    """The ObPose baseline: the same trained network, boxes from the observed points only."""
+    return _make("obpose", **options)
