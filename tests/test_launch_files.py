@@ -57,6 +57,7 @@ def test_launch_file_loads_and_resolves(path: Path) -> None:
     assert _entities(yaml.safe_load(text)["launch"]) <= UPSTREAM_ENTITIES
     plan = load_launch(path, _required_args(path))
     assert plan.processes, f"{path.name} starts nothing"
+    assert not plan.warnings, plan.warnings  # e.g. a YAML number where ros2 launch wants a string
     for spec, argv in resolve_commands(plan):
         assert Path(argv[0]).exists(), f"{spec.label}: {argv[0]}"
         for entry in spec.ros_params:

@@ -251,3 +251,18 @@ launch:
         load_launch(broken, {}, find_prefix=_prefix)
     with pytest.raises(ConfigError, match="Python launch files"):
         load_launch(_write(tmp_path, "x.launch.py", "print(1)\n"), {}, find_prefix=_prefix)
+
+
+def test_non_string_attributes_are_noted_as_ros2_launch_incompatible(tmp_path: Path) -> None:
+    f = _write(tmp_path, "w.launch.yaml", """
+launch:
+- arg: {name: rate, default: 10.0}
+- set_parameter: {name: use_sim_time, value: true}
+- node: {pkg: workcell, exec: probe_talker, name: t, if: true, param: [{name: rate_hz, value: 5.0}]}
+""")
+    plan = load_launch(f, {}, find_prefix=_prefix)
+    assert plan.variables["rate"] == "10.0" and plan.processes[0].name == "t"
+    text = "\n".join(plan.warnings)
+    assert len(plan.warnings) == 3, text
+    assert 'arg rate default: ros2 launch needs a string here, write "10.0"' in text
+    assert 'value: ros2 launch needs a string here, write "true"' in text and "if: ros2 launch" in text

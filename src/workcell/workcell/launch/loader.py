@@ -206,13 +206,22 @@ class _Loader:
         self.declared: dict[str, LaunchArg] = {}
         self.warnings: list[str] = []
         self.stack: list[Path] = []
+        self.current_file: Path | None = None
 
     # helpers
-    def sub(self, value: Any, scope: _Scope, where: str) -> str:
+    def sub(self, value: Any, scope: _Scope, where: str, strict: bool = True) -> str:
+        """Substitute a string attribute. ``ros2 launch`` (launch_yaml) accepts only strings
+        for these; a YAML number or bool is converted here but noted in the plan's warnings."""
         if value is None:
             raise ConfigError(f"{where}: missing value")
         if isinstance(value, (dict, list)):
             raise ConfigError(f"{where}: expected a string, got {type(value).__name__}")
+        if strict and isinstance(value, (bool, int, float)) and self.current_file is not None \
+                and self.current_file.suffix != ".xml":
+            text = ("true" if value else "false") if isinstance(value, bool) else str(value)
+            note = f"{where}: ros2 launch needs a string here, write \"{text}\" (got YAML {type(value).__name__} {value!r})"
+            if note not in self.warnings:
+                self.warnings.append(note)
         if isinstance(value, bool):
             return "true" if value else "false"
         return substitute(str(value), scope.ctx)
@@ -245,10 +254,12 @@ class _Loader:
     def load(self, path: Path, scope: _Scope) -> None:
         entities = self.read_file(path)
         self.stack.append(path.resolve())
+        outer, self.current_file = self.current_file, path
         try:
             self.entities(entities, scope, path)
         finally:
             self.stack.pop()
+            self.current_file = outer
 
     def entities(self, entities: list, scope: _Scope, path: Path) -> None:
         for i, ent in enumerate(entities):
@@ -260,6 +271,9 @@ class _Loader:
             if not isinstance(body, dict):
                 raise ConfigError(f"{where} ({kind}): expected a mapping of attributes")
             where = f"{path.name}: {kind} {body.get('name', body.get('exec', '')) or i + 1}"
+            for cond in ("if", "unless"):
+                if cond in body and not isinstance(body[cond], str):
+                    self.sub(body[cond], scope, f"{where} {cond}")  # notes the upstream string rule
             if not evaluate_condition(body, scope.ctx, where):
                 continue
             handler = getattr(self, "e_" + kind.replace("-", "_"), None)
@@ -299,6 +313,8 @@ class _Loader:
 
     def e_set_parameter(self, body: dict, scope: _Scope, path: Path, where: str) -> None:
         name = self.sub(body.get("name"), scope, where)
+        if not isinstance(body.get("value"), str):
+            self.sub(body.get("value"), scope, f"{where} value")  # notes the upstream string rule
         scope.global_params.append((name, self.param_value(body.get("value"), scope, f"{where} {name}")))
 
     def e_group(self, body: dict, scope: _Scope, path: Path, where: str) -> None:
@@ -423,9 +439,9 @@ class _Loader:
         return out
 
     def respawn(self, body: dict, scope: _Scope, where: str) -> dict[str, Any]:
-        on = self.sub(body.get("respawn", False), scope, where).strip().lower() in ("true", "1", "yes")
+        on = self.sub(body.get("respawn", "false"), scope, f"{where} respawn").strip().lower() in ("true", "1", "yes")
         try:
-            delay = float(self.sub(body.get("respawn_delay", 0.0), scope, where))
+            delay = float(self.sub(body.get("respawn_delay", 0.0), scope, where, strict=False))
         except ValueError:
             raise ConfigError(f"{where}: respawn_delay must be a number of seconds") from None
         if delay < 0:
