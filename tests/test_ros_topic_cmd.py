@@ -1,4 +1,4 @@
-"""`workcell topic` (list/info/hz/echo) against a real talker process, and its message printer."""
+"""`workcell topic` (list/info/hz/echo) and `workcell service call` against a real talker process."""
 
 from __future__ import annotations
 
@@ -31,6 +31,21 @@ def test_message_printer_and_type_lookup() -> None:
         message_class("Image")
 
 
+def test_service_request_from_yaml() -> None:
+    from workcell.errors import InputError
+    from workcell.ros.service_cmd import fill_message, service_class
+
+    cls = service_class("rcl_interfaces/srv/SetParameters")
+    req = fill_message(cls.Request(), {"parameters": [{"name": "a", "value": {"type": 3, "double_value": 2}}]})
+    assert req.parameters[0].name == "a" and req.parameters[0].value.double_value == 2.0
+    with pytest.raises(InputError, match="no field 'nope'"):
+        fill_message(cls.Request(), {"nope": 1})
+    with pytest.raises(InputError, match="does not fit"):
+        fill_message(cls.Request(), {"parameters": [{"name": 5}]})
+    with pytest.raises(InputError):
+        service_class("rcl_interfaces/msg/Log")
+
+
 @pytest.mark.ros
 def test_topic_list_echo_hz_against_a_talker() -> None:
     env = ros_environment()
@@ -50,6 +65,9 @@ def test_topic_list_echo_hz_against_a_talker() -> None:
             "hz": start("hz", "/topictest/image", "--duration", "2.5", "--wait", "30"),
             "missing": start("info", "/no/such/topic", "--wait", "0.5"),
         }
+        procs["service"] = subprocess.Popen(
+            [WORKCELL, "service", "call", "/topic_talker/get_parameters", "{names: [rate_hz, width]}", "--wait", "30"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         out = {k: p.communicate(timeout=90) + (p.returncode,) for k, p in procs.items()}
         listed = subprocess.run([WORKCELL, "topic", "list", "-t", "--wait", "2"], capture_output=True, text=True,
                                 timeout=60, env=env)
@@ -61,6 +79,9 @@ def test_topic_list_echo_hz_against_a_talker() -> None:
         stdout, stderr, rc = out["missing"]
         assert rc == 1 and stderr.startswith("workcell: error: no topic /no/such/topic"), stderr
         assert "/topictest/image [sensor_msgs/msg/Image]" in listed.stdout.splitlines(), listed.stdout
+        stdout, stderr, rc = out["service"]
+        assert rc == 0, stderr
+        assert "double_value: 10.0" in stdout and "integer_value: 640" in stdout, stdout
     finally:
         talker.send_signal(signal.SIGINT)
         talker.wait(timeout=20)

@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[object, str]] = {
     "run": ("workcell.cli.run_cmd", "run a package's executable, resolved through the ament index (like `ros2 run`)"),
     "launch": ("workcell.launch.cli", "start the nodes of a ROS 2 YAML launch file as separate processes"),
     "topic": ("workcell.ros.topic_cmd", "live topics (no ros2cli in the wheels): list, info (publishers, QoS), hz, echo"),
+    "service": ("workcell.ros.service_cmd", "list services, or call one with a YAML request (no ros2cli in the wheels)"),
     "record": ("workcell.bags.cli_record", "record topics to a rosbag2 MCAP directory"),
     "play": ("workcell.bags.cli_play", "publish a recorded bag with its original timing and QoS"),
     "bag": (
