@@ -56,6 +56,20 @@ def test_other_seed_gives_other_scene(wc):
     assert all(np.array_equal(x.pose.position, y.pose.position) for x, y in zip(a, again))
 
 
+def test_same_scene_after_other_scenes_and_a_fresh_client():
+    """A scene depends only on its seed: also after other scenes, and across the fresh
+    pybullet client the EGL path starts every egl_reconnect_every resets."""
+    with Workcell(SimConfig(camera=CameraConfig.d435(96, 72), egl_reconnect_every=2)) as w:
+        w.reset(seed=21, n_objects=3)
+        a = w.render()
+        for seed in (22, 23, 24):
+            w.reset(seed=seed, n_objects=3)
+        w.reset(seed=21, n_objects=3)
+        b = w.render()
+    assert np.array_equal(a.frame.rgb, b.frame.rgb) and np.array_equal(a.frame.depth, b.frame.depth)
+    assert np.array_equal(a.instance_mask, b.instance_mask)
+
+
 def test_depth_deprojects_onto_object_surfaces_at_1m(wc):
     """Median distance of deprojected object pixels to the ground-truth surface < 5 mm."""
     from scipy.spatial import cKDTree

@@ -50,6 +50,8 @@ class SimConfig:
     min_gap: clearance between object footprints when placing (m).
     reuse_static_renders: skip the render when nothing moved since the last one at the same
     camera (noise is still drawn fresh).
+    egl_reconnect_every: with the EGL renderer, start a fresh pybullet client every n
+    resets (the plugin does not free the graphics of removed bodies).
     """
 
     seed: int = 0
@@ -65,6 +67,7 @@ class SimConfig:
     max_objects: int = 6
     min_gap: float = 0.015
     reuse_static_renders: bool = True
+    egl_reconnect_every: int = 20
     panda: PandaConfig = field(default_factory=PandaConfig)
 
     def validate(self) -> None:
@@ -118,14 +121,9 @@ class Workcell:
         self.cfg = cfg or SimConfig()
         self.cfg.validate()
         self.lock = threading.RLock()
-        self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
-        self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
         self._tmp = tempfile.TemporaryDirectory(prefix="workcell_sim_")
         self._shapes: dict[str, tuple] = {}
-        self.renderer_name = "tiny"
-        self._renderer_flag = pybullet.ER_TINY_RENDERER
-        if self.cfg.renderer in ("auto", "egl"):
-            self._load_egl()
+        self._connect()
         self.bodies: dict[str, _Body] = {}
         self.robot: Panda | None = None
         self.scene_seed = 0
@@ -135,6 +133,15 @@ class Workcell:
         self._closed = False
 
     # --- lifetime -----------------------------------------------------------------------
+    def _connect(self) -> None:
+        self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
+        self.renderer_name = "tiny"
+        self._renderer_flag = pybullet.ER_TINY_RENDERER
+        self._resets_since_connect = 0
+        if self.cfg.renderer in ("auto", "egl"):
+            self._load_egl()
+
     def _load_egl(self) -> None:
         egl = pkgutil.get_loader("eglRenderer")
         plugin = -1
@@ -273,6 +280,12 @@ class Workcell:
                 specs = [pool[keys[i]] for i in rng.choice(len(keys), size=n_objects, replace=False)]
             if len(specs) > self.cfg.max_objects:
                 raise SimError(f"at most {self.cfg.max_objects} objects, got {len(specs)}")
+            if self.renderer_name == "egl" and self._resets_since_connect >= self.cfg.egl_reconnect_every:
+                # the EGL plugin keeps the graphics of removed bodies (~7 MB per scene):
+                # a fresh client frees them; the scene is rebuilt from scratch either way
+                self.client.disconnect()
+                self._connect()
+            self._resets_since_connect += 1
             self._build_static()
             self.bodies = {}
             self.scene_seed = seed
