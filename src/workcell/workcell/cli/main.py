@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[object, str]] = {
     "launch": ("workcell.launch.cli", "start the nodes of a ROS 2 YAML launch file as separate processes"),
     "topic": ("workcell.ros.topic_cmd", "live topics (no ros2cli in the wheels): list, info (publishers, QoS), hz, echo"),
     "service": ("workcell.ros.service_cmd", "list services, or call one with a YAML request (no ros2cli in the wheels)"),
+    "action": ("workcell.ros.action_cmd", "list actions, or send a goal with a YAML request and print feedback/result"),
     "record": ("workcell.bags.cli_record", "record topics to a rosbag2 MCAP directory"),
     "play": ("workcell.bags.cli_play", "publish a recorded bag with its original timing and QoS"),
     "bag": (
