@@ -48,14 +48,14 @@ class ToleranceConfig:
     yaw_rad: yaw difference, taken modulo the object's symmetry period (a box looks the same
         after half a turn; a cylinder at any yaw), so symmetric objects are not re-placed.
     check_yaw: if False only the position counts (the thesis's Table 4.4 metric is position only).
-    square_ratio: a box whose two footprint sides differ by less than this fraction is
-        treated as having a quarter-turn symmetry.
+    square_ratio: a perceived box whose two footprint sides differ by less than this fraction
+        has no observable heading (cans, fruit, square boxes): its yaw is not checked.
     """
 
     position_m: float = 0.02
     yaw_rad: float = math.radians(15.0)
     check_yaw: bool = True
-    square_ratio: float = 0.1
+    square_ratio: float = 0.2
 
     def __post_init__(self) -> None:
         if not self.position_m > 0 or not self.yaw_rad > 0:
@@ -119,7 +119,7 @@ class HandConfig:
     hand_half: tuple[float, float] = (0.11, 0.04)
     hand_above_tips: float = 0.047
     grasp_depth: float = 0.035
-    margin: float = 0.008
+    margin: float = 0.015
     symmetric_directions: int = 8  # grasp directions tried for objects whose yaw does not matter
 
 
@@ -143,7 +143,7 @@ class PlannerConfig:
     max_steps: int = 0
     max_retries: int = 2
     max_moves_per_object: int = 3
-    neighbour_radius_m: float = 0.14
+    neighbour_radius_m: float = 0.2
 
     def __post_init__(self) -> None:
         if self.max_steps < 0 or self.max_retries < 0 or self.max_moves_per_object < 1:

@@ -56,7 +56,7 @@ class Robot(Protocol):
 FrameSource = Callable[[], RGBDFrame]
 
 
-def objects_from_scene(scene: SceneEstimate, square_ratio: float = 0.1) -> list[SceneObject]:
+def objects_from_scene(scene: SceneEstimate, square_ratio: float = 0.2) -> list[SceneObject]:
     """Objects of a SceneEstimate the planner can use (those with a box and a latent)."""
     out = []
     for o in scene.objects:
@@ -76,7 +76,7 @@ class PipelinePerception:
 
     pipeline: object
     frames: FrameSource
-    square_ratio: float = 0.1
+    square_ratio: float = 0.2
 
     def perceive_frame(self, frame: RGBDFrame) -> Observation:
         scene = self.pipeline.process(frame)  # type: ignore[attr-defined]

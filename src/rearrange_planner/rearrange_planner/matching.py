@@ -18,7 +18,20 @@ from scipy.optimize import linear_sum_assignment
 from rearrange_planner.config import MatchConfig
 from rearrange_planner.records import Match, MatchResult, SceneObject
 from workcell.errors import InputError
-from workcell.metrics.matching import latent_distances
+
+
+def latent_distances(A: np.ndarray, B: np.ndarray, metric: str = "cosine") -> np.ndarray:
+    """(n_a, n_b) latent distances: 1 - cosine similarity, or Euclidean.
+
+    The same definition as workcell.metrics.matching.latent_distances (which scores matching
+    offline); repeated here in four lines because importing workcell.metrics pulls in
+    scikit-learn and pandas, seconds of start-up the node should not pay.
+    """
+    if metric == "cosine":
+        An = A / np.maximum(np.linalg.norm(A, axis=1, keepdims=True), 1e-12)
+        Bn = B / np.maximum(np.linalg.norm(B, axis=1, keepdims=True), 1e-12)
+        return 1.0 - An @ Bn.T
+    return np.linalg.norm(A[:, None, :] - B[None, :, :], axis=2)
 
 
 def cost_matrix(current: list[SceneObject], goal: list[SceneObject], metric: str = "cosine") -> np.ndarray:

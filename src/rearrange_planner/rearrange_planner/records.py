@@ -71,16 +71,24 @@ class SceneObject:
         return Pose(np.asarray(self.position, dtype=float), quaternion_from_yaw(self.yaw))
 
     @staticmethod
-    def from_estimate(obj: ObjectEstimate, square_ratio: float = 0.1) -> SceneObject:
-        """From perception: a minimum-volume box, symmetric under a half turn (a quarter turn if square)."""
+    def from_estimate(obj: ObjectEstimate, square_ratio: float = 0.2) -> SceneObject:
+        """From perception: a minimum-volume box, symmetric under a half turn.
+
+        The yaw is canonical: the heading of the longer footprint side (a box estimator may
+        return its axes in any order). When the two sides differ by less than ``square_ratio``
+        (cans, fruit, square boxes) the heading is not observable from the box, so yaw is not
+        checked for that object (yaw_period 0).
+        """
         if obj.pose is None or obj.size is None or obj.latent is None:
             raise ValueError(f"object {obj.id!r} has no box or no latent")
         yaw, ea, eb, h = upright_footprint(obj.pose, obj.size)
+        if ea < eb:
+            yaw, ea, eb = yaw + math.pi / 2, eb, ea
         square = abs(ea - eb) <= square_ratio * max(ea, eb, 1e-6)
         return SceneObject(
-            id=str(obj.id), position=np.asarray(obj.pose.position, float), yaw=yaw,
+            id=str(obj.id), position=np.asarray(obj.pose.position, float), yaw=wrap_angle(yaw, math.pi),
             extent=np.array([ea, eb]), height=h, latent=np.asarray(obj.latent, np.float32).ravel(),
-            yaw_period=math.pi / 2 if square else math.pi,
+            yaw_period=0.0 if square else math.pi,
         )
 
     @staticmethod

@@ -90,7 +90,21 @@ class SimRobot:
     """
 
     wc: object
+    home_after: bool = True
+    home_steps: int = 480
     log: list[dict] = field(default_factory=list)
+
+    def go_home(self) -> None:
+        """Drive the arm back to its home pose (out of the camera's view) by joint targets + physics."""
+        from sim_bridge.core.robot import HOME
+
+        with self.wc.lock:  # type: ignore[attr-defined]
+            self.wc.robot.set_gripper(0.08)  # type: ignore[attr-defined]
+            self.wc.robot.set_arm(HOME)  # type: ignore[attr-defined]
+            for _ in range(self.home_steps // 48):
+                self.wc.step(48)  # type: ignore[attr-defined]
+                if float(np.abs(self.wc.robot.arm_q() - HOME).max()) < 0.02:  # type: ignore[attr-defined]
+                    break
 
     def __call__(self, request: PickPlaceRequest) -> PickPlaceOutcome:
         names = {s.name for s in self.wc.objects()}  # type: ignore[attr-defined]
@@ -103,6 +117,8 @@ class SimRobot:
                                      pick_pose=request.pick_pose, size=np.asarray(request.object_size, float))
         except SimError as exc:
             return PickPlaceOutcome(False, "invalid_goal", str(exc))
+        if self.home_after and res.phases[-1:] != ["plan"]:
+            self.go_home()  # the arm leaves the camera's view before the planner looks again
         # a motion that ran to the end (released and retreated) but left the object off the driver's
         # own tolerance is a completed move: the planner re-perceives and judges the placement itself
         completed = bool(res.success) or "retreat" in res.phases
@@ -148,11 +164,14 @@ class EpisodeScore:
 
 
 def yaw_error_gt(a: ObjectState, b: ObjectState) -> float:
-    """Symmetry-aware yaw difference between two ground-truth poses of one object (radians)."""
+    """Yaw difference between two ground-truth poses of one object (radians), symmetry-aware:
+    0 for objects symmetric about z, and modulo a half turn for the others (the box-shaped
+    objects of the tasks look alike after a half turn up to their texture, which a
+    box-based pose cannot resolve; the thesis's metric is position only)."""
     sym = Symmetry(a.symmetry)
     if sym in (Symmetry.Z, Symmetry.FULL):
         return 0.0
-    return abs(wrap_angle(_state_yaw(a) - _state_yaw(b)))
+    return abs(wrap_angle(_state_yaw(a) - _state_yaw(b), math.pi))
 
 
 def score_objects(goal_states: list[ObjectState], final_states: list[ObjectState], table: TableExtent,

@@ -1,0 +1,165 @@
+"""A small client of the running stack (used by the demo and the ROS tests).
+
+It resets the simulated scene, sets the goal, and runs the rearrangement, waiting on the
+services and the action with timeouts; it also keeps the latest colour image, ground-truth
+mask/objects and the planner's published perception for reports.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+from vision_msgs.msg import Detection3DArray
+from workcell_msgs.action import Rearrange
+from workcell_msgs.srv import ResetScene, SetGoal
+
+from workcell import constants as C
+from workcell.errors import WorkcellError
+from workcell.ros.conversions import detection3d_array_to_objects, image_to_mask, image_to_numpy
+from workcell.ros.qos import reliable_qos, sensor_qos
+
+
+class StackClient:
+    """Client node of sim_bridge + rearrange_planner, spun in a background thread.
+
+    Use as a context manager after ``rclpy.init()``.
+    """
+
+    def __init__(self, name: str = "rearrange_demo_client") -> None:
+        self.node = Node(name)
+        self.reset_cli = self.node.create_client(ResetScene, C.SERVICE_RESET_SCENE)
+        self.goal_cli = self.node.create_client(SetGoal, C.SERVICE_SET_GOAL)
+        self.action = ActionClient(self.node, Rearrange, C.ACTION_REARRANGE)
+        self.latest: dict[str, object] = {}
+        self._lock = threading.Lock()
+        from rearrange_planner.node import TOPIC_MASK, TOPIC_OBJECTS
+
+        for topic, typ, qos in ((C.TOPIC_COLOR_IMAGE, Image, sensor_qos()), (C.TOPIC_GT_INSTANCE_MASK, Image, sensor_qos()),
+                                (C.TOPIC_GT_OBJECTS, Detection3DArray, sensor_qos()),
+                                (TOPIC_OBJECTS, Detection3DArray, reliable_qos(10)), (TOPIC_MASK, Image, reliable_qos(10))):
+            self.node.create_subscription(typ, topic, lambda m, t=topic: self._keep(t, m), qos)
+        self.executor = MultiThreadedExecutor(num_threads=2)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def _keep(self, topic: str, msg: object) -> None:
+        with self._lock:
+            self.latest[topic] = (time.monotonic(), msg)
+
+    def __enter__(self) -> StackClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+
+    # --- waiting --------------------------------------------------------------------------------
+    def wait_ready(self, timeout_s: float = 120.0, alive: Callable[[], bool] | None = None) -> None:
+        """Until the services and the action server are up and a camera frame arrived.
+
+        alive: returns False when the launched processes died (stop waiting at once)."""
+        deadline = time.monotonic() + timeout_s
+        for what, ok in (("sim_bridge reset_scene", lambda: self.reset_cli.wait_for_service(timeout_sec=1.0)),
+                         ("rearrange_planner set_goal", lambda: self.goal_cli.wait_for_service(timeout_sec=1.0)),
+                         ("rearrange_planner rearrange", lambda: self.action.wait_for_server(timeout_sec=1.0)),
+                         ("a camera frame", lambda: C.TOPIC_COLOR_IMAGE in self.latest)):
+            while not ok():
+                if alive is not None and not alive():
+                    raise WorkcellError(f"the launched processes stopped while waiting for {what}")
+                if time.monotonic() > deadline:
+                    raise WorkcellError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+                time.sleep(0.2)
+
+    def _call(self, cli, req, timeout_s: float):  # noqa: ANN001, ANN202
+        fut = cli.call_async(req)
+        done = threading.Event()
+        fut.add_done_callback(lambda _f: done.set())
+        if not done.wait(timeout_s):
+            raise WorkcellError(f"no answer from {cli.srv_name} within {timeout_s:.0f} s")
+        return fut.result()
+
+    # --- commands -------------------------------------------------------------------------------
+    def reset_scene(self, seed: int, names: list[str], timeout_s: float = 60.0) -> ResetScene.Response:
+        req = ResetScene.Request(seed=int(seed), object_names=list(names))
+        res = self._call(self.reset_cli, req, timeout_s)
+        if not res.success:
+            raise WorkcellError(f"reset_scene failed: {res.message}")
+        return res
+
+    def set_goal(self, timeout_s: float = 120.0, **fields: object) -> SetGoal.Response:
+        res = self._call(self.goal_cli, SetGoal.Request(**fields), timeout_s)
+        if not res.success:
+            raise WorkcellError(f"set_goal failed: {res.message}")
+        return res
+
+    def rearrange(self, max_steps: int = 0, on_feedback: Callable[[Rearrange.Feedback], None] | None = None,
+                  timeout_s: float = 900.0) -> Rearrange.Result:
+        done = threading.Event()
+        box: dict = {}
+
+        def on_goal(fut) -> None:  # noqa: ANN001
+            h = fut.result()
+            if not h.accepted:
+                box["rejected"] = True
+                done.set()
+                return
+            h.get_result_async().add_done_callback(lambda f: (box.__setitem__("result", f.result().result), done.set()))
+
+        self.action.send_goal_async(
+            Rearrange.Goal(max_steps=int(max_steps)),
+            feedback_callback=(lambda m: on_feedback(m.feedback)) if on_feedback else None,
+        ).add_done_callback(on_goal)
+        if not done.wait(timeout_s):
+            raise WorkcellError(f"the rearrangement did not finish within {timeout_s:.0f} s")
+        if box.get("rejected"):
+            raise WorkcellError("the rearrange goal was rejected (another one running?)")
+        return box["result"]
+
+    # --- what the client saw --------------------------------------------------------------------
+    def wait_fresh(self, topic: str, after: float, timeout_s: float = 30.0) -> object:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                got = self.latest.get(topic)
+            if got is not None and got[0] > after:
+                return got[1]
+            time.sleep(0.05)
+        raise WorkcellError(f"no message on {topic} within {timeout_s:.0f} s")
+
+    def snapshot(self, timeout_s: float = 30.0) -> dict:
+        """Colour image, ground-truth mask and objects received after this call."""
+        t = time.monotonic()
+        rgb = image_to_numpy(self.wait_fresh(C.TOPIC_COLOR_IMAGE, t, timeout_s))  # type: ignore[arg-type]
+        gt_mask = image_to_mask(self.wait_fresh(C.TOPIC_GT_INSTANCE_MASK, t, timeout_s))  # type: ignore[arg-type]
+        gt = detection3d_array_to_objects(self.wait_fresh(C.TOPIC_GT_OBJECTS, t, timeout_s))  # type: ignore[arg-type]
+        return {"rgb": np.ascontiguousarray(rgb), "gt_mask": gt_mask,
+                "gt": {o.id: o for o in gt}}
+
+    def planner_view(self) -> dict:
+        """The planner's last published perception (objects and instance mask), if any."""
+        from rearrange_planner.node import TOPIC_MASK, TOPIC_OBJECTS
+
+        with self._lock:
+            objs, mask = self.latest.get(TOPIC_OBJECTS), self.latest.get(TOPIC_MASK)
+        return {"objects": detection3d_array_to_objects(objs[1]) if objs else [],
+                "mask": image_to_mask(mask[1]) if mask else None}
+
+
+def init_ros() -> None:
+    from workcell.env import apply_ros_environment
+
+    apply_ros_environment()
+    if not rclpy.ok():
+        rclpy.init()

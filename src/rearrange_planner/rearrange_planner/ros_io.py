@@ -1,0 +1,224 @@
+"""The planner's two interfaces over ROS: a camera frame source and a PickPlace action client.
+
+Only this module and node.py import rclpy. The core (rearrange_planner.core) sees a frame
+source callable and a robot callable, exactly as in-process against the simulator.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+from geometry_msgs.msg import Vector3
+from rclpy.action import ActionClient
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+from workcell_msgs.action import PickPlace
+
+from rearrange_planner.records import PickPlaceOutcome, PickPlaceRequest
+from workcell import constants as C
+from workcell.errors import InputError
+from workcell.records import RGBDFrame
+from workcell.ros.conversions import pose_to_msg, rgbd_from_msgs, stamp_to_ns
+from workcell.ros.qos import sensor_qos
+from workcell.ros.tf_buffer import TfBuffer, TfListener
+
+FAILURE_NAMES = {
+    PickPlace.Result.FAILURE_NONE: "",
+    PickPlace.Result.FAILURE_UNREACHABLE: "unreachable",
+    PickPlace.Result.FAILURE_GRASP_MISSED: "grasp_missed",
+    PickPlace.Result.FAILURE_COLLISION: "collision",
+    PickPlace.Result.FAILURE_DROPPED: "dropped",
+    PickPlace.Result.FAILURE_ABORTED: "aborted",
+    PickPlace.Result.FAILURE_INVALID_GOAL: "invalid_goal",
+}
+
+
+class CameraFrames:
+    """Keeps the latest synchronised colour + depth + camera_info frame (by equal stamps).
+
+    ``fresh(timeout_s)`` returns a frame received after the call (so after the last motion
+    ended), with T_world_camera from TF. Frames are converted only when asked for.
+    """
+
+    def __init__(self, node: Node, callback_group=None, skip: int = 1) -> None:  # noqa: ANN001
+        self.node = node
+        self.skip = skip
+        self.tf = TfBuffer()
+        self._tf_listener = TfListener(node, self.tf)
+        self._cond = threading.Condition()
+        self._color: dict[int, Image] = {}
+        self._depth: dict[int, Image] = {}
+        self._info: CameraInfo | None = None
+        self._latest: tuple[int, Image, Image, CameraInfo] | None = None
+        self.count = 0
+        q = sensor_qos()
+        node.create_subscription(Image, C.TOPIC_COLOR_IMAGE, self._on_color, q, callback_group=callback_group)
+        node.create_subscription(Image, C.TOPIC_DEPTH_IMAGE, self._on_depth, q, callback_group=callback_group)
+        node.create_subscription(CameraInfo, C.TOPIC_COLOR_INFO, self._on_info, q, callback_group=callback_group)
+
+    def _pair(self, stamp: int) -> None:
+        if stamp in self._color and stamp in self._depth and self._info is not None:
+            with self._cond:
+                self._latest = (stamp, self._color.pop(stamp), self._depth.pop(stamp), self._info)
+                self.count += 1
+                # drop anything older than the pair just made
+                for d in (self._color, self._depth):
+                    for k in [k for k in d if k <= stamp]:
+                        del d[k]
+                self._cond.notify_all()
+
+    def _on_color(self, msg: Image) -> None:
+        s = stamp_to_ns(msg.header.stamp)
+        self._color[s] = msg
+        self._trim(self._color)
+        self._pair(s)
+
+    def _on_depth(self, msg: Image) -> None:
+        s = stamp_to_ns(msg.header.stamp)
+        self._depth[s] = msg
+        self._trim(self._depth)
+        self._pair(s)
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        self._info = msg
+
+    @staticmethod
+    def _trim(d: dict) -> None:
+        while len(d) > 10:
+            del d[min(d)]
+
+    def fresh(self, timeout_s: float = 10.0) -> RGBDFrame:
+        """A frame that arrived after this call (skipping ``skip`` more), as an RGBDFrame in `world`."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            target = self.count + 1 + self.skip
+            while self.count < target:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise InputError(f"no synchronised colour + depth + camera_info frame on {C.TOPIC_COLOR_IMAGE} "
+                                     f"within {timeout_s:.0f} s (is the camera / sim_bridge running?)")
+                self._cond.wait(left)
+            stamp, color, depth, info = self._latest  # type: ignore[misc]
+        try:
+            T = self.tf.lookup(C.FRAME_WORLD, color.header.frame_id or C.FRAME_CAMERA_OPTICAL)
+        except InputError as exc:
+            raise InputError(f"no transform {C.FRAME_WORLD} <- {color.header.frame_id}: {exc}") from None
+        return rgbd_from_msgs(color, depth, info, T_world_camera=T)
+
+
+class PickPlaceClient:
+    """The Robot interface on a workcell_msgs/PickPlace action server (sim_bridge or a real driver).
+
+    send_object_id: put the planner's object id in the goal (only when the ids are the driver's
+    own names, as with the simulator's ground truth; perception ids are left out, so the driver
+    picks whatever is at the pick pose). on_feedback: called with each phase.
+    """
+
+    def __init__(self, node: Node, action_name: str = C.ACTION_PICK_PLACE, timeout_s: float = 180.0,
+                 send_object_id: bool = False, callback_group=None,  # noqa: ANN001
+                 on_feedback: Callable[[str, float], None] | None = None) -> None:
+        self.node = node
+        self.client = ActionClient(node, PickPlace, action_name, callback_group=callback_group)
+        self.action_name = action_name
+        self.timeout_s = timeout_s
+        self.send_object_id = send_object_id
+        self.on_feedback = on_feedback
+
+    def __call__(self, request: PickPlaceRequest) -> PickPlaceOutcome:
+        if not self.client.wait_for_server(timeout_sec=10.0):
+            return PickPlaceOutcome(False, "aborted", f"no PickPlace action server on {self.action_name}")
+        goal = PickPlace.Goal()
+        goal.object_id = request.object_id if self.send_object_id else ""
+        goal.pick_pose = pose_to_msg(request.pick_pose)
+        s = np.asarray(request.object_size, float)
+        goal.object_size = Vector3(x=float(s[0]), y=float(s[1]), z=float(s[2]))
+        goal.place_pose = pose_to_msg(request.place_pose)
+        phases: list[str] = []
+        done = threading.Event()
+        box: dict = {}
+
+        def on_fb(msg) -> None:  # noqa: ANN001
+            phases.append(msg.feedback.phase)
+            if self.on_feedback is not None:
+                self.on_feedback(msg.feedback.phase, float(msg.feedback.progress))
+
+        def on_result(fut) -> None:  # noqa: ANN001
+            box["result"] = fut.result()
+            done.set()
+
+        def on_goal(fut) -> None:  # noqa: ANN001
+            handle = fut.result()
+            if not handle.accepted:
+                box["rejected"] = True
+                done.set()
+                return
+            handle.get_result_async().add_done_callback(on_result)
+
+        self.client.send_goal_async(goal, feedback_callback=on_fb).add_done_callback(on_goal)
+        if not done.wait(self.timeout_s):
+            return PickPlaceOutcome(False, "aborted", f"no PickPlace result within {self.timeout_s:.0f} s")
+        if box.get("rejected"):
+            return PickPlaceOutcome(False, "aborted", "the PickPlace goal was rejected (another motion running?)")
+        res = box["result"].result
+        # a motion that ran to the end (released and retreated) is a completed move even when the
+        # driver judges it off its own tolerance: the planner re-perceives and judges the placement
+        completed = bool(res.success) or "retreat" in phases
+        return PickPlaceOutcome(completed, "" if completed else FAILURE_NAMES.get(res.failure, "aborted"), res.message)
+
+
+class GroundTruthObjects:
+    """The oracle over ROS: /sim/ground_truth/objects (ids = simulator names) as planner objects.
+
+    Latents are one-hot by id (an index per id seen, stable for the node's lifetime), so the
+    matching is exact. ``observe()`` waits for a message received after the call.
+    """
+
+    LATENT_DIM = 64
+
+    def __init__(self, node: Node, callback_group=None) -> None:  # noqa: ANN001
+        from vision_msgs.msg import Detection3DArray
+
+        self._cond = threading.Condition()
+        self._msg = None
+        self.count = 0
+        self._index: dict[str, int] = {}
+        node.create_subscription(Detection3DArray, C.TOPIC_GT_OBJECTS, self._on, sensor_qos(),
+                                 callback_group=callback_group)
+
+    def _on(self, msg) -> None:  # noqa: ANN001
+        with self._cond:
+            self._msg = msg
+            self.count += 1
+            self._cond.notify_all()
+
+    def observe(self, timeout_s: float = 10.0):  # noqa: ANN201 -> Observation
+        from rearrange_planner.core import objects_from_scene
+        from rearrange_planner.records import Observation
+        from workcell.records import SceneEstimate
+        from workcell.ros.conversions import detection3d_array_to_objects
+
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            target = self.count + 2
+            while self.count < target:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise InputError(f"no {C.TOPIC_GT_OBJECTS} message within {timeout_s:.0f} s")
+                self._cond.wait(left)
+            msg = self._msg
+        objs = []
+        for o in detection3d_array_to_objects(msg):
+            k = self._index.setdefault(o.id, len(self._index) % self.LATENT_DIM)
+            objs.append(_with_latent(o, np.eye(self.LATENT_DIM, dtype=np.float32)[k]))
+        scene = SceneEstimate(stamp_ns=stamp_to_ns(msg.header.stamp), instance_mask=np.zeros((0, 0), np.uint16),
+                              objects=objs)
+        return Observation(objects=objects_from_scene(scene), scene=scene, stamp_ns=scene.stamp_ns)
+
+
+def _with_latent(o, latent: np.ndarray):  # noqa: ANN001, ANN202
+    from dataclasses import replace
+
+    return replace(o, latent=latent)
