@@ -68,9 +68,8 @@ def test_topic_list_echo_hz_against_a_talker() -> None:
         procs["service"] = subprocess.Popen(
             [WORKCELL, "service", "call", "/topic_talker/get_parameters", "{names: [rate_hz, width]}", "--wait", "30"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        procs["list"] = start("list", "-t", "--wait", "8")
         out = {k: p.communicate(timeout=90) + (p.returncode,) for k, p in procs.items()}
-        listed = subprocess.run([WORKCELL, "topic", "list", "-t", "--wait", "2"], capture_output=True, text=True,
-                                timeout=60, env=env)
         stdout, stderr, rc = out["echo"]
         assert rc == 0, stderr
         assert "detections:  # 3 item(s)" in stdout and "frame_id: 'world'" in stdout
@@ -78,7 +77,7 @@ def test_topic_list_echo_hz_against_a_talker() -> None:
         assert rc == 0 and "average rate:" in stdout, stdout + stderr
         stdout, stderr, rc = out["missing"]
         assert rc == 1 and stderr.startswith("workcell: error: no topic /no/such/topic"), stderr
-        assert "/topictest/image [sensor_msgs/msg/Image]" in listed.stdout.splitlines(), listed.stdout
+        assert "/topictest/image [sensor_msgs/msg/Image]" in out["list"][0].splitlines(), out["list"]
         stdout, stderr, rc = out["service"]
         assert rc == 0, stderr
         assert "double_value: 10.0" in stdout and "integer_value: 640" in stdout, stdout
