@@ -66,7 +66,7 @@ def test_logs_are_prefixed_and_on_exit_shutdown_sets_the_code(tmp_path: Path) ->
 
 
 def test_a_node_dying_unexpectedly_stops_the_launch_with_code_1(tmp_path: Path) -> None:
-    f = _launch_file(tmp_path, [("sleeper", "sleep", ""), ("ok", "exit0@0.2", ""), ("crasher", "exit2@2.0", "")])
+    f = _launch_file(tmp_path, [("sleeper", "sleep", ""), ("ok", "exit0@0.2", ""), ("crasher", "exit2@3.0", "")])
     with LaunchSession(f) as s:
         rc = s.wait(timeout=30)
     out = s.output
