@@ -11,7 +11,7 @@ export AMENT_PREFIX_PATH="$(pwd)/$VENV"
 # A ROS_DOMAIN_ID no other run of this script on the machine holds: try ids from a
 # pid-derived start and keep an flock on /tmp/workcell-ros-domain-<id>.lock for the
 # whole run (released when this shell exits). Fast DDS allows ids 0..232; we use 10..229.
-if [ -z "${ROS_DOMAIN_ID:-}" ]; then
+if [ -z "${ROS_DOMAIN_ID:-}" ] && command -v flock >/dev/null 2>&1; then
   start=$(( $$ % 220 ))
   for i in $(seq 0 219); do
     id=$(( ( start + i ) % 220 + 10 ))
