@@ -19,8 +19,8 @@ if [ -z "${ROS_DOMAIN_ID:-}" ] && command -v flock >/dev/null 2>&1; then
     if flock -n "$domain_fd"; then export ROS_DOMAIN_ID=$id; break; fi
     exec {domain_fd}>&-
   done
-  export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( ( $$ % 200 ) + 10 ))}
 fi
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( ( $$ % 200 ) + 10 ))}
 export ROS_PYTHON_CHECK_FIELDS=1
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$(pwd)/src/workcell/workcell/data/fastdds_shm.xml}
