@@ -248,3 +248,25 @@ def test_play_publishes_with_timing_and_recorded_qos(tmp_path: Path) -> None:
     ns = [c.sec * 1_000_000_000 + c.nanosec for c in clocks]
     assert CFG.start_ns <= min(ns) and max(ns) <= stamp_ns(CFG, n - 1) + 1_000_000
     os.sync()
+
+
+def test_recorder_starts_from_the_launch_file(tmp_path: Path, repo_root: Path) -> None:
+    bag = tmp_path / "launched"
+    topics = f"{TOPIC_COLOR_IMAGE} {TOPIC_GT_OBJECTS} {TOPIC_TF_STATIC}"
+    launch = start([str(BIN / "workcell"), "launch", str(repo_root / "ros_ws/launch/record.launch.yaml"),
+                    f"output:={bag}", f"topics:={topics}", "zstd:=true"], tmp_path / "launch.log")
+    try:
+        pub = subprocess.run(publisher_cmd(10, tmp_path / "pub.jsonl") + ["--wait-topics", *topics.split()],
+                             capture_output=True, text=True, timeout=120, env=ros_environment())
+        assert pub.returncode == 0, pub.stderr
+        time.sleep(0.5)
+    finally:
+        assert stop(launch) == 0, (tmp_path / "launch.log").read_text()
+    conns, messages = read_with_rosbags(bag)
+    assert {t: sum(1 for m in messages if m[0] == t) for t in conns} == {
+        TOPIC_COLOR_IMAGE: 10, TOPIC_GT_OBJECTS: 4, TOPIC_TF_STATIC: 1}
+    assert_all_equal(messages, CdrCanonicaliser(), msg_types())
+    from mcap.reader import make_reader
+
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        assert {c.compression for c in make_reader(f).get_summary().chunk_indexes} == {"zstd"}

@@ -47,14 +47,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-noise", action="store_true", help="flat synthetic images (compress unrealistically)")
     parser.add_argument("--bag-dir", default="", help="where to write the bag (default: a temporary directory)")
     parser.add_argument("--keep-bag", action="store_true", help="keep the bag afterwards")
+    parser.add_argument("--shm-segment-mb", type=int, default=0,
+                        help="run both processes with a copy of the shipped Fast DDS profile whose shared-memory "
+                             "segment has this size (default: the profile as shipped, 8 MB)")
     parser.add_argument("--results", default="benchmarks/results", help="directory for the figures")
     parser.add_argument("--name", default="record_throughput", help="file name of the figures (.json, .md)")
 
 
-def _spawn(args: list[str], log: Path) -> subprocess.Popen:
-    from workcell.env import ros_environment
+def _spawn(args: list[str], log: Path, env: dict[str, str]) -> subprocess.Popen:
+    return subprocess.Popen(args, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=env)  # noqa: SIM115
 
-    return subprocess.Popen(args, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=ros_environment())  # noqa: SIM115
+
+def _profile_with_segment(work: Path, megabytes: int) -> Path:
+    """A copy of the shipped shared-memory profile with another segment size."""
+    import re
+
+    from workcell.env import fastdds_profile_path
+
+    text = fastdds_profile_path().read_text(encoding="utf-8")
+    text, n = re.subn(r"<segment_size>\d+</segment_size>", f"<segment_size>{megabytes * 1024 * 1024}</segment_size>",
+                      text)
+    if n != 1:
+        raise RuntimeError("the shipped Fast DDS profile has no single <segment_size> to change")
+    path = work / f"fastdds_shm_{megabytes}mb.xml"
+    path.write_text(text, encoding="utf-8")
+    return path
 
 
 def _wait_rusage(proc: subprocess.Popen, timeout: float) -> tuple[int, float]:
@@ -125,8 +142,11 @@ def run(args: argparse.Namespace) -> int:
                ["--reliable"] if args.reliable else [])
     print(f"[bench record] {frames} frames of {args.width}x{args.height} at {args.rate:g} Hz "
           f"({'reliable' if args.reliable else 'sensor QoS'}{', zstd' if args.zstd else ''}) -> {bag}")
-    rec = _spawn(rec_cmd, work / "recorder.log")
-    pub = _spawn(pub_cmd, work / "publisher.log")
+    env = ros_environment()
+    if args.shm_segment_mb:
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(_profile_with_segment(work, args.shm_segment_mb))
+    rec = _spawn(rec_cmd, work / "recorder.log", env)
+    pub = _spawn(pub_cmd, work / "publisher.log", env)
     t_start = time.monotonic()
     with tqdm(total=frames, unit="frame", desc="publishing", disable=None) as bar:
         while pub.poll() is None:
@@ -169,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
     lat = np.asarray(latencies, dtype=np.float64) * 1e-6
     result = {
         "benchmark": "record_throughput",
-        "command": "workcell bench record " + " ".join(sys.argv[3:] if len(sys.argv) > 3 else []),
+        "command": "workcell bench record " + " ".join(sys.argv[3:]),
         "config": {"width": args.width, "height": args.height, "rate_hz": args.rate, "duration_s": args.duration,
                    "qos": "reliable" if args.reliable else "sensor (best effort, keep last 5)",
                    "compression": "zstd" if args.zstd else "none", "noise": not args.no_noise},
@@ -196,7 +216,8 @@ def run(args: argparse.Namespace) -> int:
         "recorder_cpu_s": rec_cpu,
         "recorder_cpu_percent_of_one_core": 100.0 * rec_cpu / wall if wall > 0 else 0.0,
         "recorder_exit_code": rec_rc,
-        "fastdds_profile": ros_environment().get("FASTRTPS_DEFAULT_PROFILES_FILE", ""),
+        "fastdds_profile": env.get("FASTRTPS_DEFAULT_PROFILES_FILE", ""),
+        "shm_segment_mb": args.shm_segment_mb or "as shipped",
         "niceness": os.nice(0),
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
                     "load_average_at_end": os.getloadavg()},

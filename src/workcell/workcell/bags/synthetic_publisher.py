@@ -106,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise", action="store_true", help="add deterministic pixel noise")
     parser.add_argument("--wait-subscribers", type=float, default=10.0,
                         help="seconds to wait for a subscriber on every topic before publishing")
+    parser.add_argument("--wait-topics", nargs="+", default=[],
+                        help="the topics whose subscribers --wait-subscribers waits for (default: all)")
     parser.add_argument("--log", default="", help="append one JSON line per published frame to this file")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
 
@@ -139,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
         tf_pub.publish(static_tf(cfg))
         counts[TOPIC_TF_STATIC] = 1
         deadline = time.monotonic() + args.wait_subscribers
-        while time.monotonic() < deadline and any(p.get_subscription_count() == 0 for p in pubs.values()):
+        waited = [p for t, p in pubs.items() if not args.wait_topics or t in args.wait_topics]
+        while time.monotonic() < deadline and any(p.get_subscription_count() == 0 for p in waited):
             rclpy.spin_once(node, timeout_sec=0.05)
         time.sleep(0.3)  # let the last matched subscriptions settle
         if log:
