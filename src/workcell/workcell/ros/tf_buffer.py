@@ -197,7 +197,7 @@ class TfListener:
 
     /tf is subscribed best effort (matches reliable and best-effort publishers), depth 100;
     /tf_static reliable + transient local, depth 100 (as tf2_ros does).
-    Invalid transforms are logged (warn, throttled by the logger) and counted in
+    Invalid transforms are logged (a warning at most every 5 s) and counted in
     ``self.rejected``; the listener keeps running.
     """
 
@@ -222,4 +222,4 @@ class TfListener:
             self.buffer.add_message(msg, static=static)
         except TransformError as exc:
             self.rejected += 1
-            self.node.get_logger().warn(f"TF: {exc}")
+            self.node.get_logger().warning(f"TF: {exc}", throttle_duration_sec=5.0)
