@@ -384,3 +384,41 @@ def test_reader_opens_a_bag_written_by_rosbags(tmp_path: Path) -> None:
         assert reader.topics[TOPIC_COLOR_INFO].type == "sensor_msgs/msg/CameraInfo"
         assert [m.data for m in reader.messages()] == written
     assert bag_stats(bag).topics[0].count == 5
+
+
+def test_replay_of_a_real_realsense_frame(tmp_path: Path, shared_dir: Path) -> None:
+    """A real D435 frame (GraspNet-1Billion, research use) in a bag with realsense-ros topic
+    names and no TF: the replay runs, with outputs in the camera frame."""
+    import scipy.io as sio
+    from PIL import Image as PILImage
+    from vision_msgs.msg import Detection3DArray
+
+    from workcell.records import CameraModel
+    from workcell.ros.conversions import camera_model_to_info, numpy_to_image
+
+    src = shared_dir / "realdata" / "graspnet-1frame"
+    if not src.exists():
+        pytest.skip("graspnet-1frame is absent")
+    rgb = np.array(PILImage.open(src / "color.png").convert("RGB"))
+    depth = np.array(PILImage.open(src / "depth.png")).astype(np.uint16)
+    K = sio.loadmat(src / "meta.mat")["intrinsic_matrix"]
+    frame_id = "camera_color_optical_frame"
+    t = 1_700_000_000_000_000_000
+    cam = CameraModel(rgb.shape[1], rgb.shape[0], K, frame_id=frame_id)
+    bag = tmp_path / "realsense"
+    with BagWriter(bag) as w:
+        for topic, msg in ((TOPIC_COLOR_IMAGE, numpy_to_image(rgb, "rgb8", t, frame_id)),
+                           (TOPIC_DEPTH_IMAGE, numpy_to_image(depth, "16UC1", t, frame_id)),
+                           (TOPIC_COLOR_INFO, camera_model_to_info(cam, t))):
+            w.add_topic(TopicInfo(topic, TYPES[topic], [sensor_qos_dict()]))
+            w.write(topic, serialize_message(msg), t)
+    out = tmp_path / "out"
+    result = run_cli("replay", str(bag), "--through", "depth_threshold", "-o", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "1 frames processed" in result.stdout and "without a world transform" in result.stdout
+    from workcell.bags.reader import BagReader
+
+    with BagReader(out) as reader:
+        (det,) = [deserialize_message(m.data, Detection3DArray) for m in reader.messages([TOPIC_PERCEPTION_OBJECTS])]
+    assert det.header.frame_id == frame_id and det.header.stamp.sec == t // 1_000_000_000
+    assert len(det.detections) >= 1  # objects stand out of the table in the real depth
