@@ -24,8 +24,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import InvalidParameterTypeException
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from vision_msgs.msg import Detection3DArray
@@ -34,6 +33,7 @@ from workcell.constants import ENCODING_COLOR, FRAME_CAMERA_OPTICAL, FRAME_WORLD
 from workcell.errors import ConfigError, InputError
 from workcell.ros.conversions import numpy_to_image, scene_to_detection3d_array, stamp_to_ns
 from workcell.ros.diagnostics import NodeStats, attach_diagnostics
+from workcell.ros.params import declare_config
 from workcell.ros.qos import describe_qos, reliable_qos, sensor_qos
 from workcell.ros.runner import spin_node
 from workcell.tools.probe_pattern import probe_image, probe_scene
@@ -129,27 +129,8 @@ _DESCRIPTIONS = {
 
 
 def _declare(node: Node, cfg_cls: type[ProbeConfig]) -> ProbeConfig:
-    """Declare one read-only ROS parameter per config field; build and validate the config."""
-    defaults = cfg_cls()
-    values = {}
-    for name, default in asdict(defaults).items():
-        desc = ParameterDescriptor(description=_DESCRIPTIONS[name], read_only=True)
-        try:
-            value = node.declare_parameter(name, default, desc).value
-        except InvalidParameterTypeException as exc:
-            if not isinstance(default, float):
-                kind = {bool: "a bool", int: "an integer", str: "a string"}.get(type(default), type(default).__name__)
-                raise ConfigError(f"parameter {name!r} must be {kind}: {exc}") from None
-            # an integer given for a float parameter (rate_hz:=5) is fine; anything else is not
-            desc.dynamic_typing = True
-            value = node.declare_parameter(name, default, desc).value
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(f"parameter {name!r} must be a number, got {value!r}") from None
-            value = float(value)
-        values[name] = value
-    cfg = cfg_cls(**values)
-    cfg.validate()
-    return cfg
+    """One read-only, described ROS parameter per config field; the validated config."""
+    return declare_config(node, cfg_cls, _DESCRIPTIONS)
 
 
 def _reject_changes(params) -> SetParametersResult:  # noqa: ANN001
