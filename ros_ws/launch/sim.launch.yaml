@@ -27,6 +27,14 @@ launch:
     name: noise
     default: "true"
     description: "apply the depth and colour noise model"
+- arg:
+    name: ground_truth_every
+    default: "1"
+    description: "segmentation and ground truth on every n-th frame only"
+- arg:
+    name: renderer
+    default: "auto"
+    description: "auto (EGL if it loads, else tiny), egl or tiny"
 - node:
     pkg: sim_bridge
     exec: sim_bridge
@@ -46,3 +54,7 @@ launch:
       value: "$(var real_time_factor)"
     - name: noise
       value: "$(var noise)"
+    - name: ground_truth_every
+      value: "$(var ground_truth_every)"
+    - name: renderer
+      value: "$(var renderer)"

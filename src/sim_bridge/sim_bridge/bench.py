@@ -73,7 +73,7 @@ def bench_pick_place(n: int, seed0: int, out: Path) -> dict:
     from sim_bridge.core.catalogue import lookup
     from sim_bridge.core.motions import random_target
 
-    rows, skipped = [], Counter()
+    rows, skipped, refused = [], Counter(), Counter()
     t_start = time.perf_counter()
     with Workcell(SimConfig(camera=CameraConfig.d435(128, 128), renderer="tiny")) as wc:
         seed = seed0
@@ -92,6 +92,7 @@ def bench_pick_place(n: int, seed0: int, out: Path) -> dict:
                 target = random_target(wc, name, rng, tries=40, why=why)
                 if target is not None:
                     break
+            refused.update(_reason(w) for w in why)
             if target is None:
                 skipped["no graspable object with a free, reachable target (last: " + _reason(why[-1]) + ")"] += 1
                 seed += 1
@@ -117,6 +118,7 @@ def bench_pick_place(n: int, seed0: int, out: Path) -> dict:
         "bar": ">= 0.90 over attempts whose target is free and reachable",
         "failures_by_reason": dict(Counter(r["failure"] for r in rows if not r["success"])),
         "scenes_skipped_by_reason": dict(skipped),
+        "random_targets_refused_by_planner": dict(refused),
         "position_error_m": {"median": float(np.median(pe)) if pe else None, "max": float(np.max(pe)) if pe else None},
         "yaw_error_deg": {"median": float(np.median(ye)) if ye else None, "max": float(np.max(ye)) if ye else None},
         "objects_attempted": dict(Counter(r["object"] for r in rows)),
@@ -151,6 +153,9 @@ Scenes skipped before an attempt (no attempt counted):
 |---|---|
 {skips}
 
+Random targets the planner refused before an attempt (not free or not reachable):
+{', '.join(f"{k}: {v}" for k, v in refused.items()) or 'none'}.
+
 Grasp: top-down, fingers close with a force limit; the grasp counts only when both finger
 pads touch the object (pybullet contacts), then a fixed constraint hand-object holds it
 until release (see docs/sim_bridge.md).
@@ -181,7 +186,7 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
                 static = (time.perf_counter() - t0) / frames
                 q = wc.robot.arm_q()
                 t_render = []
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 for i in range(frames):
                     q[0] = 0.3 * np.sin(i / 3)
                     wc.robot.set_arm(q)
@@ -190,6 +195,7 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
                     wc.render()
                     t_render.append(time.perf_counter() - t1)
                 moving = (time.perf_counter() - t0) / frames
+                moving_cpu = (time.process_time() - c0) / frames
                 t1 = time.perf_counter()
                 for _ in range(frames):
                     wc.render_raw()
@@ -198,21 +204,28 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
                              "static_frame_ms": round(1000 * static, 1), "moving_frame_ms": round(1000 * moving, 1),
                              "moving_render_plus_noise_ms": round(1000 * float(np.median(t_render)), 1),
                              "noise_and_masks_ms": round(1000 * (static - raw_static), 1),
-                             "moving_fps": round(1 / moving, 1), "static_fps": round(1 / static, 1)})
+                             "moving_fps": round(1 / moving, 1), "static_fps": round(1 / static, 1),
+                             "moving_cpu_ms_per_frame": round(1000 * moving_cpu, 1),
+                             "moving_fps_if_cpu_free": round(1 / max(moving_cpu, 1e-6), 1),
+                             "load_avg_1m": round(os.getloadavg()[0], 2)})
                 print(rows[-1])
     data = {"benchmark": "render", "command": "workcell bench sim --pick-place 0 --no-ros", "frames": frames,
             "rows": rows, "machine": _machine(),
             "explain": "static: nothing moved, the last render is reused and only noise is drawn; moving: the arm moves "
-                       "and 16 physics steps (one 15 Hz period) run between renders"}
+                       "and 16 physics steps (one 15 Hz period) run between renders; cpu ms = CPU time of this process "
+                       "(all threads, llvmpipe included) per moving frame, which does not depend on what else runs on "
+                       "the machine: 1000 / cpu ms is the rate with the cores to itself (an upper bound when llvmpipe "
+                       "uses both cores)"}
     table = "\n".join(f"| {r['renderer']} | {r['resolution']} | {r.get('moving_frame_ms', '-')} | {r.get('moving_fps', '-')} | "
-                      f"{r.get('static_frame_ms', '-')} | {r.get('static_fps', '-')} | {r.get('noise_and_masks_ms', '-')} |"
-                      for r in rows)
+                      f"{r.get('moving_cpu_ms_per_frame', '-')} | {r.get('moving_fps_if_cpu_free', '-')} | "
+                      f"{r.get('static_frame_ms', '-')} | {r.get('static_fps', '-')} | {r.get('noise_and_masks_ms', '-')} | "
+                      f"{r.get('load_avg_1m', '-')} |" for r in rows)
     md = f"""# Simulator render timings
 
 `{data['command']}`; load average at start {data['machine']['load_avg_1m_at_start']} on {data['machine']['cpus']} cores.
 
-| renderer | resolution | moving: ms/frame (incl. 16 physics steps) | moving fps | static: ms/frame | static fps | noise + masks ms |
-|---|---|---|---|---|---|---|
+| renderer | resolution | moving: wall ms/frame (incl. 16 physics steps) | moving fps | moving: CPU ms/frame | fps with free CPU | static: ms/frame | static fps | noise + masks ms | load avg |
+|---|---|---|---|---|---|---|---|---|---|
 {table}
 
 {data['explain']}.
@@ -224,7 +237,28 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
 # --- camera rate over ROS -------------------------------------------------------------------------
 
 
-def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, renderer: str) -> dict:
+def _cpu_s(pid: int) -> float:
+    """utime + stime of a process (all threads), seconds."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+
+
+def free_target(poses: list, index: int, min_other: float = 0.22) -> np.ndarray:
+    """A grid point of the workspace far from every object but ``index`` (for the demo goal)."""
+    pts = [np.array([p.position.x, p.position.y]) for p in poses]
+    for x in np.linspace(-0.15, 0.12, 7):
+        for y in np.linspace(-0.22, 0.22, 9):
+            xy = np.array([x, y])
+            if all(np.linalg.norm(xy - p) > min_other for i, p in enumerate(pts) if i != index) and \
+                    np.linalg.norm(xy - pts[index]) > 0.1:
+                return xy
+    return np.array([0.0, -0.2])
+
+
+def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: int) -> dict:
     import rclpy
     from rclpy.action import ActionClient
     from rclpy.executors import SingleThreadedExecutor
@@ -242,8 +276,9 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, renderer: st
     launch = Path(__file__).resolve().parents[3] / "ros_ws" / "launch" / "sim.launch.yaml"
     if not launch.exists():
         launch = Path("ros_ws/launch/sim.launch.yaml")
-    args = {"resolution": resolution, "rate_hz": str(rate_hz), "scene_seed": "2000003", "object_count": "3"}
-    out: dict = {"resolution": resolution, "rate_hz_requested": rate_hz}
+    args = {"resolution": resolution, "rate_hz": str(rate_hz), "scene_seed": "2000003", "object_count": "3",
+            "ground_truth_every": str(gt_every)}
+    out: dict = {"resolution": resolution, "rate_hz_requested": rate_hz, "ground_truth_every": gt_every}
     with LaunchSession(launch, args, extra=[]) as s:
         ctx = rclpy.Context()
         rclpy.init(context=ctx)
@@ -269,25 +304,33 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, renderer: st
             res = fut.result()
             spin_for(3.0)
 
+            pid = s.child_pids().get("sim_bridge", -1)
+
             def measure(sec, pred=None):
                 for v in got.values():
                     v.clear()
-                t0 = time.monotonic()
+                t0, cpu0 = time.monotonic(), _cpu_s(pid)
                 spin_for(sec, pred)
                 dt = time.monotonic() - t0
+                cpu = _cpu_s(pid) - cpu0
                 c = got["color"]
                 rate = (len(c) - 1) / (c[-1][0] - c[0][0]) if len(c) > 2 else 0.0
                 both = len({st for _, st in got["color"]} & {st for _, st in got["depth"]} & {st for _, st in got["cinfo"]})
                 gaps = np.diff([t for t, _ in c]) if len(c) > 2 else np.array([0.0])
+                cpu_per_frame = cpu / max(len(c), 1)
                 return {"seconds": round(dt, 2), "color_msgs": len(c), "color_hz": round(rate, 2),
+                        "node_cpu_s": round(cpu, 2), "node_cpu_ms_per_frame": round(1000 * cpu_per_frame, 1),
+                        "hz_if_cpu_free": round(min(rate_hz, 1.0 / max(cpu_per_frame, 1e-6)), 1),
+                        "load_avg_1m": round(os.getloadavg()[0], 2),
                         "synced_triples": both, "max_gap_ms": round(1000 * float(gaps.max()), 1),
                         "median_gap_ms": round(1000 * float(np.median(gaps)), 1)}
 
             out["idle"] = measure(seconds)
             ac = ActionClient(node, PickPlace, C.ACTION_PICK_PLACE)
             spin_for(30, ac.server_is_ready)
+            xy = free_target(list(res.poses), 0)
             goal = PickPlace.Goal(object_id="sugar_box", pick_pose=res.poses[0], object_size=res.sizes[0],
-                                  place_pose=pose_to_msg(Pose(np.array([0.1, -0.2, 0.0]), quaternion_from_yaw(0.5))))
+                                  place_pose=pose_to_msg(Pose(np.array([xy[0], xy[1], 0.0]), quaternion_from_yaw(0.5))))
             send = ac.send_goal_async(goal)
             spin_for(30, send.done)
             rfut = send.result().get_result_async()
@@ -301,7 +344,10 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, renderer: st
             rclpy.shutdown(context=ctx)
         s.stop()
         log = s.output
-    out["renderer"] = "egl" if "EGL" in log else "tiny"
+    import re
+
+    m = re.search(r"renderer (egl|tiny)", log)
+    out["renderer"] = m.group(1) if m else "unknown"
     print(out)
     return out
 
@@ -310,22 +356,27 @@ def bench_ros_rate(resolutions: list[str], seconds: float, out: Path) -> dict:
     from workcell.env import apply_ros_environment
 
     apply_ros_environment()
-    cases = [_ros_rate_case(res, seconds, 15.0, "auto") for res in resolutions]
+    cases = [_ros_rate_case(res, seconds, 15.0, 1) for res in resolutions]
+    if "640x480" in resolutions:
+        cases.append(_ros_rate_case("640x480", seconds, 15.0, 3))
     data = {"benchmark": "camera_rate", "command": f"workcell bench sim --pick-place 0 --no-render --resolutions {','.join(resolutions)}",
             "target_hz": 15.0, "cases": cases, "machine": _machine(),
             "explain": "the node (own process) renders at rate_hz=15 of simulated time with real_time_factor 1; this "
-                       "process counts colour messages (and colour/depth/camera_info triples with equal stamps)"}
+                       "process counts colour messages (and colour/depth/camera_info triples with equal stamps); node "
+                       "CPU ms/frame = CPU time of the node process (all threads) per published frame, and 1000 / that "
+                       "(capped at 15) is the rate when the node has the CPU to itself"}
     table = "\n".join(
-        f"| {c['resolution']} | {c['renderer']} | {c['idle']['color_hz']} | {c['arm_moving']['color_hz']} | "
-        f"{c['arm_moving']['max_gap_ms']} | {c['idle']['synced_triples']}/{c['idle']['color_msgs']} | {c['pick_place']['success']} |"
-        for c in cases)
+        f"| {c['resolution']} | {c['ground_truth_every']} | {c['renderer']} | {c['idle']['color_hz']} | "
+        f"{c['arm_moving']['color_hz']} | {c['arm_moving']['node_cpu_ms_per_frame']} | {c['arm_moving']['hz_if_cpu_free']} | "
+        f"{c['arm_moving']['max_gap_ms']} | {c['idle']['synced_triples']}/{c['idle']['color_msgs']} | "
+        f"{c['pick_place']['success']} | {c['arm_moving']['load_avg_1m']} |" for c in cases)
     md = f"""# Camera topic rate over ROS
 
 `{data['command']}`; load average at start {data['machine']['load_avg_1m_at_start']} on {data['machine']['cpus']} cores.
 Target: 15 Hz at 640x480 while physics runs.
 
-| resolution | renderer | idle Hz | arm moving Hz | max gap moving ms | synced triples (idle) | pick-place ok |
-|---|---|---|---|---|---|---|
+| resolution | GT every | renderer | idle Hz | arm moving Hz | node CPU ms/frame (moving) | Hz with free CPU (moving) | max gap moving ms | synced triples (idle) | pick-place ok | load avg |
+|---|---|---|---|---|---|---|---|---|---|---|
 {table}
 
 {data['explain']}.

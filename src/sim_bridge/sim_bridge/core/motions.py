@@ -116,11 +116,10 @@ def push_episode(wc: Workcell, seed: int, cfg: PushConfig | None = None, n_objec
 
 def random_target(wc: Workcell, name: str, rng: np.random.Generator, tries: int = 30,
                   why: list[str] | None = None) -> tuple[np.ndarray, float] | None:
-    """A free and reachable place target (xy, yaw) for object ``name``, or None (then the
-    last planner message is appended to ``why``). Gives up at once when the object itself
-    cannot be grasped (too wide, or a neighbour too close for the hand)."""
+    """A free and reachable place target (xy, yaw) for object ``name``, or None. The
+    planner's message for every refused target is appended to ``why``. Gives up at once
+    when the object itself cannot be taken (too wide, a neighbour in the hand's way)."""
     xmin, xmax, ymin, ymax = wc.cfg.workspace
-    msg = "no tries"
     for _ in range(tries):
         xy = np.array([rng.uniform(xmin, xmax), rng.uniform(ymin, ymax)])
         yaw = float(rng.uniform(-np.pi, np.pi))
@@ -128,10 +127,10 @@ def random_target(wc: Workcell, name: str, rng: np.random.Generator, tries: int 
         if res.success:
             return xy, yaw
         msg = res.message
+        if why is not None:
+            why.append(msg)
         if res.stage == "pick":
             break
-    if why is not None:
-        why.append(msg)
     return None
 
 
