@@ -157,9 +157,12 @@ class StackClient:
                 "mask": image_to_mask(mask[1]) if mask else None}
 
 
-def init_ros() -> None:
+def init_ros() -> bool:
+    """rclpy.init() with the workcell environment; True if this call initialised rclpy."""
     from workcell.env import apply_ros_environment
 
     apply_ros_environment()
     if not rclpy.ok():
         rclpy.init()
+        return True
+    return False

@@ -1,0 +1,67 @@
+"""The planner in-process against the real simulator (sim_bridge.core, pybullet): one episode
+with the scripted oracle and one with the geometric perception pipeline, scored by ground truth."""
+
+from __future__ import annotations
+
+import pytest
+
+from rearrange_planner.config import PlannerConfig
+from rearrange_planner.tasks import TASK_SEED_BLOCK, TASKS, TEST_SEED_BASE, get_task, task_for_objects
+from workcell.errors import ConfigError
+
+pytest.importorskip("pybullet")
+
+
+def test_task_registry_seeds_are_held_out_and_disjoint():
+    seen: set[int] = set()
+    for task in TASKS.values():
+        seeds = set()
+        for i in (0, 1, TASK_SEED_BLOCK // 2 - 1):
+            goal_seed, start_seed = task.layout_seeds(task.episode_seed(i))
+            seeds |= {goal_seed, start_seed}
+        assert all(TEST_SEED_BASE <= s < 3_000_000 for s in seeds)  # the test split, never training seeds
+        assert not seeds & seen
+        seen |= seeds
+    assert [task_for_objects(n).n_objects for n in (2, 3, 4)] == [2, 3, 4]
+    with pytest.raises(ConfigError):
+        task_for_objects(7)
+    with pytest.raises(ConfigError):
+        get_task("five_objects")
+
+
+@pytest.fixture(scope="module")
+def workcell():
+    from sim_bridge.core import SimConfig, Workcell
+
+    with Workcell(SimConfig()) as wc:
+        yield wc
+
+
+def _check(ep, tol_m: float) -> None:
+    assert ep.result.status == "done", ep.result.message
+    assert len(ep.objects) == 2
+    for o in ep.objects:
+        assert o.on_table
+        assert o.error_m <= tol_m, f"{o.name} ended {o.error_m:.3f} m from its goal"
+    assert 1 <= len(ep.result.steps) <= PlannerConfig().step_budget(2)
+
+
+def test_oracle_episode_puts_every_object_at_its_goal(workcell):
+    from rearrange_planner.sim import run_episode
+
+    task = get_task("two_objects")
+    ep = run_episode(workcell, task, task.episode_seed(0), "oracle", PlannerConfig())
+    _check(ep, 0.02)
+    # the start layout really differed from the goal: something had to move
+    assert all(s.outcome.success for s in ep.result.steps)
+
+
+def test_geometric_perception_episode(workcell):
+    from rearrange_planner.sim import run_episode
+    from workcell.pipelines import make_pipeline
+
+    task = get_task("two_objects")
+    ep = run_episode(workcell, task, task.episode_seed(0), "geometric", PlannerConfig(), make_pipeline("geometric"))
+    _check(ep, 0.03)
+    # the goal was parsed from the camera frame: one perceived goal object per real object
+    assert ep.result.final_match is not None and len(ep.result.final_match.matches) == 2
