@@ -422,3 +422,23 @@ def test_replay_of_a_real_realsense_frame(tmp_path: Path, shared_dir: Path) -> N
         (det,) = [deserialize_message(m.data, Detection3DArray) for m in reader.messages([TOPIC_PERCEPTION_OBJECTS])]
     assert det.header.frame_id == frame_id and det.header.stamp.sec == t // 1_000_000_000
     assert len(det.detections) >= 1  # objects stand out of the table in the real depth
+
+
+def test_player_qos_choice_and_override_file(tmp_path: Path) -> None:
+    from workcell.bags.player_node import load_qos_overrides
+    from workcell.bags.qos_yaml import adapt_offer
+
+    assert adapt_offer([latched_qos_dict()])["durability"] == "transient_local"
+    assert adapt_offer([sensor_qos_dict(), sensor_qos_dict()])["reliability"] == "best_effort"
+    mixed = adapt_offer([sensor_qos_dict(), make_qos("reliable")])
+    assert (mixed["reliability"], mixed["durability"]) == ("reliable", "volatile")
+    good = tmp_path / "qos.yaml"
+    good.write_text("/camera/camera/color/image_raw: {reliability: best_effort, history: keep_last, depth: 3}\n")
+    over = load_qos_overrides(str(good))
+    assert over[TOPIC_COLOR_IMAGE]["reliability"] == "best_effort" and over[TOPIC_COLOR_IMAGE]["depth"] == 3
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/x: {reliability: sometimes}\n")
+    with pytest.raises(BagError, match="reliability"):
+        load_qos_overrides(str(bad))
+    with pytest.raises(BagError, match="no such QoS override file"):
+        load_qos_overrides(str(tmp_path / "none.yaml"))
