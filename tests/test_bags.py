@@ -442,3 +442,24 @@ def test_player_qos_choice_and_override_file(tmp_path: Path) -> None:
         load_qos_overrides(str(bad))
     with pytest.raises(BagError, match="no such QoS override file"):
         load_qos_overrides(str(tmp_path / "none.yaml"))
+
+
+def test_iter_rgbd_frames_pairs_by_stamp_and_composes_tf(tmp_path: Path) -> None:
+    from workcell.bags.frames import iter_rgbd_frames
+    from workcell.bags.synthetic import frame, intrinsics
+
+    bag = tmp_path / "bag"
+    write_synthetic_bag(bag, 4)
+    frames = list(iter_rgbd_frames(bag))
+    assert [f.stamp_ns for f in frames] == [stamp_ns(SMALL, i) for i in range(4)]
+    for i, f in enumerate(frames):
+        rgb, depth_mm, _ = frame(SMALL, i)
+        assert np.array_equal(f.rgb, rgb)
+        assert np.allclose(f.depth, depth_mm * 0.001, atol=1e-6)
+        assert np.allclose(f.camera.K, intrinsics(SMALL))
+        # world -> camera_link -> camera_color_optical_frame, composed from /tf_static
+        assert np.allclose(f.T_world_camera, T_world_camera(SMALL), atol=1e-9)
+    from workcell.bags.frames import FrameConfig
+
+    with pytest.raises(BagError, match="unknown topic"):
+        next(iter_rgbd_frames(bag, FrameConfig(color_topic="/nope")))

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from workcell.bags.canonical import CdrCanonicaliser
+from workcell.bags.frames import AssembledFrame, FrameAssembler, FrameConfig
 from workcell.bags.msgdefs import MessageDefinition
 from workcell.bags.qos_yaml import latched_qos_dict, make_qos, sensor_qos_dict
 from workcell.bags.reader import BagReader
@@ -51,7 +52,6 @@ from workcell.constants import (
     TOPIC_DEPTH_IMAGE,
     TOPIC_PERCEPTION_OBJECTS,
     TOPIC_TF,
-    TOPIC_TF_STATIC,
     ns_topic,
 )
 from workcell.errors import BagError, InputError
@@ -136,13 +136,10 @@ def replay(bag_path: str | os.PathLike[str], config: ReplayConfig) -> ReplayRepo
     A colour/depth pair waits for the first camera_info (drivers often send it just
     after the images); pairs whose partner never comes are dropped after 2 s of bag time.
     """
-    from rclpy.serialization import deserialize_message, serialize_message
-    from sensor_msgs.msg import CameraInfo, Image
-    from tf2_msgs.msg import TFMessage
+    from rclpy.serialization import serialize_message
 
     from workcell.pipelines import make_pipeline
     from workcell.ros import conversions as conv
-    from workcell.ros.tf_buffer import TfBuffer, TransformError
 
     report = ReplayReport()
     apex = config.pipeline == "apex"
@@ -157,10 +154,12 @@ def replay(bag_path: str | os.PathLike[str], config: ReplayConfig) -> ReplayRepo
         seed_everything(config.seed)  # again: building the pipeline may have drawn numbers
         pipeline.reset()
         wcfg = BagWriterConfig(overwrite=config.overwrite, chunk_size=4 * 1024 * 1024, flush_interval_s=1e9)
-        tf = TfBuffer(cache_s=30.0)
-        colour: dict[int, tuple[Any, int]] = {}  # stamp -> (Image, log time)
-        depth: dict[int, tuple[Any, int]] = {}
-        info_msg = None
+        assembler = FrameAssembler(FrameConfig(
+            color_topic=config.color_topic, depth_topic=config.depth_topic, info_topic=config.info_topic,
+            world_frame=config.world_frame, max_stamp_skew_ns=config.max_stamp_skew_ns,
+            tf_tolerance_ns=config.tf_tolerance_ns,
+        ))
+        inputs = set(assembler.topics)
         with BagWriter(config.output, wcfg) as out:
             for t in bag.topics.values():
                 if t.name in outs and t.name != TOPIC_TF:
@@ -182,33 +181,27 @@ def replay(bag_path: str | os.PathLike[str], config: ReplayConfig) -> ReplayRepo
                 out.write(topic, canon.canonical(serialize_message(msg), outs[topic][0]), log_ns)
                 report.outputs[topic] += 1
 
-            def process(stamp: int) -> None:
-                (c_msg, c_log), (d_msg, d_log) = colour.pop(stamp), depth.pop(stamp)
-                log_ns = max(c_log, d_log)
+            def process(item: AssembledFrame) -> None:
+                frame, header, log_ns = item.frame, item.color_header, item.log_time_ns
+                stamp = frame.stamp_ns
                 try:
-                    T = tf.lookup(config.world_frame, c_msg.header.frame_id, stamp, config.tf_tolerance_ns)
-                except TransformError:
-                    T = None
-                    report.notes["frames without a world transform (outputs in the camera frame)"] += 1
-                try:
-                    frame = conv.rgbd_from_msgs(c_msg, d_msg, info_msg, T, config.max_stamp_skew_ns)
                     scene = pipeline.process(frame)
                 except InputError as exc:
-                    report.skipped[f"rejected input ({exc})"] += 1
+                    report.skipped[f"rejected by the pipeline ({exc})"] += 1
                     return
-                parent = config.world_frame if T is not None else c_msg.header.frame_id
-                mask = conv.mask_to_image(scene.instance_mask, stamp, c_msg.header.frame_id)
-                mask.header = c_msg.header
+                parent = config.world_frame if frame.T_world_camera is not None else header.frame_id
+                mask = conv.mask_to_image(scene.instance_mask, stamp, header.frame_id)
+                mask.header = header
                 emit(ns_topic(ns, REL_INSTANCE_MASK), mask, log_ns)
                 if apex:
-                    emit(det_topic, conv.scene_to_detection2d_array(scene, c_msg.header.frame_id, stamp), log_ns)
+                    emit(det_topic, conv.scene_to_detection2d_array(scene, header.frame_id, stamp), log_ns)
                 else:
                     emit(det_topic, conv.scene_to_detection3d_array(scene, parent, stamp), log_ns)
                 emit(ns_topic(ns, REL_LATENTS), conv.scene_to_latents(scene, stamp, parent), log_ns)
                 emit(ns_topic(ns, REL_MARKERS), conv.scene_to_markers(scene, parent, stamp), log_ns)
                 emit(
                     ns_topic(ns, REL_LABEL_INFO),
-                    conv.label_info({o.mask_id: o.id for o in scene.objects}, stamp, c_msg.header.frame_id),
+                    conv.label_info({o.mask_id: o.id for o in scene.objects}, stamp, header.frame_id),
                     log_ns,
                 )
                 tfm = conv.scene_to_tf(scene, parent, stamp)
@@ -226,34 +219,13 @@ def replay(bag_path: str | os.PathLike[str], config: ReplayConfig) -> ReplayRepo
                     continue  # replaced by this replay's outputs
                 out.write(m.topic, m.data, m.log_time_ns, m.publish_time_ns)
                 report.copied += 1
-                if config.max_frames and report.frames >= config.max_frames:
+                if m.topic not in inputs or (config.max_frames and report.frames >= config.max_frames):
                     continue
-                try:
-                    if m.topic in (TOPIC_TF, TOPIC_TF_STATIC):
-                        try:
-                            tf.add_message(deserialize_message(m.data, TFMessage), static=m.topic == TOPIC_TF_STATIC)
-                        except TransformError:
-                            report.notes["TF messages with invalid transforms (those ignored)"] += 1
-                    elif m.topic == config.info_topic:
-                        info_msg = deserialize_message(m.data, CameraInfo)
-                        for stamp in sorted(set(colour) & set(depth)):  # pairs that waited for it
-                            process(stamp)
-                    elif m.topic in (config.color_topic, config.depth_topic):
-                        img = deserialize_message(m.data, Image)
-                        stamp = conv.stamp_to_ns(img.header.stamp)
-                        (colour if m.topic == config.color_topic else depth)[stamp] = (img, m.log_time_ns)
-                        if stamp in colour and stamp in depth and info_msg is not None:
-                            process(stamp)
-                except Exception as exc:  # noqa: BLE001 - a corrupt message must not end the replay
-                    if isinstance(exc, (BagError, KeyboardInterrupt)):
-                        raise
-                    report.skipped[f"undecodable {m.topic} message"] += 1
-                # frames whose partner never came are dropped once they are 2 s old
-                for pending in (colour, depth):
-                    stale = [s for s, (_, lt) in pending.items() if m.log_time_ns - lt > 2_000_000_000]
-                    for s in stale:
-                        del pending[s]
-                        report.skipped["colour/depth without a partner of the same stamp"] += 1
+                for item in assembler.add(m):
+                    process(item)
+    report.skipped.update(assembler.skipped)
+    report.notes.update({k.replace("(T_world_camera = None)", "(outputs in the camera frame)"): v
+                         for k, v in assembler.notes.items()})
     if report.frames == 0:
         why = "; ".join(f"{n} {k}" for k, n in report.skipped.items()) or "no colour/depth pairs"
         shutil.rmtree(config.output, ignore_errors=True)
