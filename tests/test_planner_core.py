@@ -240,3 +240,20 @@ def test_a_neighbour_in_the_way_of_the_hand_is_moved_to_the_buffer_first():
     world = ToyWorld(current)
     res = Rearranger(world, world, cfg).run(Goal(goal))
     assert res.status == "done" and [s.object_id for s in res.steps] == ["can", "box", "can"]
+
+
+def test_detections_not_resting_on_the_table_are_ignored():
+    from rearrange_planner.core import objects_from_scene
+    from workcell.geometry import quaternion_from_yaw
+    from workcell.records import ObjectEstimate, Pose, SceneEstimate
+
+    def est(i: int, z: float, size=(0.05, 0.1, 0.08)) -> ObjectEstimate:
+        return ObjectEstimate(id=str(i), mask_id=i, score=1.0, pose=Pose(np.array([0.0, 0.1 * i, z]), quaternion_from_yaw(0.3)),
+                              size=np.array(size), latent=np.ones(4, np.float32))
+
+    scene = SceneEstimate(stamp_ns=0, instance_mask=np.zeros((2, 2), np.uint16),
+                          objects=[est(1, 0.04), est(2, 0.25, (0.2, 0.08, 0.1)), est(3, 0.045)])
+    objs = objects_from_scene(scene)
+    assert [o.id for o in objs] == ["1", "3"]  # the box floating 0.2 m up (the robot's hand) is dropped
+    # the canonical yaw: along the longer footprint side (0.1 m along y turned by 0.3 rad)
+    assert objs[0].extent[0] == pytest.approx(0.1) and objs[0].yaw == pytest.approx(0.3 + math.pi / 2 - math.pi)

@@ -67,3 +67,5 @@ launch:
       value: $(var output)
     - name: all
       value: "true"
+    - name: zstd
+      value: "true"

@@ -39,6 +39,7 @@ class StackClient:
         self.goal_cli = self.node.create_client(SetGoal, C.SERVICE_SET_GOAL)
         self.action = ActionClient(self.node, Rearrange, C.ACTION_REARRANGE)
         self.latest: dict[str, object] = {}
+        self.history: dict[str, list[tuple[float, object]]] = {}  # the planner's outputs, all of them
         self._lock = threading.Lock()
         from rearrange_planner.node import TOPIC_MASK, TOPIC_OBJECTS
 
@@ -54,6 +55,8 @@ class StackClient:
     def _keep(self, topic: str, msg: object) -> None:
         with self._lock:
             self.latest[topic] = (time.monotonic(), msg)
+            if topic.startswith("/rearrange_planner/"):
+                self.history.setdefault(topic, []).append((time.monotonic(), msg))
 
     def __enter__(self) -> StackClient:
         return self
@@ -147,14 +150,19 @@ class StackClient:
         return {"rgb": np.ascontiguousarray(rgb), "gt_mask": gt_mask,
                 "gt": {o.id: o for o in gt}}
 
-    def planner_view(self) -> dict:
-        """The planner's last published perception (objects and instance mask), if any."""
+    def planner_view(self, after: float = 0.0, first: bool = False) -> dict:
+        """The planner's published perception (objects and instance mask) received after ``after``
+        (monotonic time): the last one, or the first one with ``first``; empty if none."""
         from rearrange_planner.node import TOPIC_MASK, TOPIC_OBJECTS
 
-        with self._lock:
-            objs, mask = self.latest.get(TOPIC_OBJECTS), self.latest.get(TOPIC_MASK)
-        return {"objects": detection3d_array_to_objects(objs[1]) if objs else [],
-                "mask": image_to_mask(mask[1]) if mask else None}
+        def pick(topic: str):  # noqa: ANN202
+            with self._lock:
+                got = [m for t, m in self.history.get(topic, []) if t > after]
+            return (got[0] if first else got[-1]) if got else None
+
+        objs, mask = pick(TOPIC_OBJECTS), pick(TOPIC_MASK)
+        return {"objects": detection3d_array_to_objects(objs) if objs else [],
+                "mask": image_to_mask(mask) if mask else None}
 
 
 def init_ros() -> bool:

@@ -56,13 +56,18 @@ class Robot(Protocol):
 FrameSource = Callable[[], RGBDFrame]
 
 
-def objects_from_scene(scene: SceneEstimate, square_ratio: float = 0.2) -> list[SceneObject]:
-    """Objects of a SceneEstimate the planner can use (those with a box and a latent)."""
+def objects_from_scene(scene: SceneEstimate, square_ratio: float = 0.2, max_bottom_m: float = 0.04) -> list[SceneObject]:
+    """Objects of a SceneEstimate the planner can use: those with a box and a latent, resting on
+    the table (box bottom at most ``max_bottom_m`` above z = 0, the table surface of `world`);
+    anything higher, such as the robot's hand above the table, is not an object to rearrange."""
     out = []
     for o in scene.objects:
         if o.pose is None or o.size is None or o.latent is None:
             continue
-        out.append(SceneObject.from_estimate(o, square_ratio))
+        so = SceneObject.from_estimate(o, square_ratio)
+        if float(so.position[2]) - so.height / 2 > max_bottom_m:
+            continue
+        out.append(so)
     return out
 
 
@@ -71,17 +76,19 @@ class PipelinePerception:
     """A perception pipeline (workcell.pipelines) run on frames from a frame source.
 
     pipeline: object with ``process(RGBDFrame) -> SceneEstimate``; frames: callable giving a
-    fresh frame (a live capture, taken after the last motion ended).
+    fresh frame (a live capture, taken after the last motion ended). square_ratio, max_bottom_m:
+    see SceneObject.from_estimate and objects_from_scene.
     """
 
     pipeline: object
     frames: FrameSource
     square_ratio: float = 0.2
+    max_bottom_m: float = 0.04
 
     def perceive_frame(self, frame: RGBDFrame) -> Observation:
         scene = self.pipeline.process(frame)  # type: ignore[attr-defined]
-        return Observation(objects=objects_from_scene(scene, self.square_ratio), frame=frame, scene=scene,
-                           stamp_ns=frame.stamp_ns)
+        return Observation(objects=objects_from_scene(scene, self.square_ratio, self.max_bottom_m), frame=frame,
+                           scene=scene, stamp_ns=frame.stamp_ns)
 
     def observe(self) -> Observation:
         return self.perceive_frame(self.frames())
