@@ -110,9 +110,9 @@ class DreamUp3D(nn.Module):
         self.feat_head = mlp([D, D, ob.feat_dim])  # zeta^feat
         with torch.no_grad():  # the input points are already above the table: start with p_bg ~ 0.05
             self.bg_head[-1].bias.copy_(torch.tensor([-1.5, 1.5]))
-        # semi-convolution gates, initialised at 0: the embedding starts as pure position
+        # semi-convolution gates: the position offset starts at 0, the colour embedding small
         self.gate_offset = nn.Parameter(torch.zeros(1))
-        self.gate_color = nn.Parameter(torch.zeros(1))
+        self.gate_color = nn.Parameter(torch.full((1,), 0.1))  # not 0: d(alpha)/d(gate) vanishes at 0
         n = sg.n_slots
         self.log_sigma = nn.Parameter(torch.tensor(math.log(1.0 / (n * math.log(2.0)))))
         self.shape_enc = PointEncoder(ob.feat_dim, ob.enc_hidden, ob.e_dim)
@@ -132,7 +132,8 @@ class DreamUp3D(nn.Module):
     def _autocast(self):  # noqa: ANN202
         return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.cfg.train.bf16 and self.training)
 
-    def embed(self, batch: Batch, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+    def embed(self, batch: Batch, generator: torch.Generator | None = None,
+              fixed_seeds: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Backbone + heads + IC-SBP. Returns masks (B, N, S + 2) = [m_0, m_1..m_S, m_K], seeds, active, feat."""
         sg = self.cfg.segmentation
         pts = batch.points
@@ -144,7 +145,7 @@ class DreamUp3D(nn.Module):
         offset = 0.15 * torch.tanh(seg[..., :3])
         c = torch.cat([(pts + self.gate_offset * offset) / sg.position_scale_m, self.gate_color * seg[..., 3:]], -1)
         p_bg = torch.softmax(bg_logits, -1)[..., 0]  # (B, N)
-        m, seeds, active = icsbp(c, 1.0 - p_bg, sg.n_slots, self.log_sigma, generator, sg.scope_eps)
+        m, seeds, active = icsbp(c, 1.0 - p_bg, sg.n_slots, self.log_sigma, generator, sg.scope_eps, fixed_seeds)
         masks = torch.cat([p_bg[..., None], m], -1)  # (B, N, S + 2)
         return {"masks": masks, "seeds": seeds, "active": active, "feat": feat, "c": c}
 
@@ -323,12 +324,12 @@ class DreamUp3D(nn.Module):
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
-    def infer(self, batch: Batch, generator: torch.Generator | None = None, reference: np.ndarray | None = None
-              ) -> dict[str, object]:
+    def infer(self, batch: Batch, generator: torch.Generator | None = None, reference: np.ndarray | None = None,
+              fixed_seeds: torch.Tensor | None = None) -> dict[str, object]:
         """Segment, pose and encode. Returns numpy: labels (B, N) in 0..S (0 = background / unexplained),
         poses (SlotPoses), z (B, S, Z) means, masks (B, N, S + 2)."""
         ob = self.cfg.object
-        emb = self.embed(batch, generator)
+        emb = self.embed(batch, generator, fixed_seeds)
         masks, seeds, active, feat = emb["masks"], emb["seeds"], emb["active"], emb["feat"]
         S = self.cfg.segmentation.n_slots
         w = masks[..., 1:S + 1].permute(0, 2, 1)
@@ -347,7 +348,7 @@ class DreamUp3D(nn.Module):
         lab = torch.where(ok, raw, torch.zeros_like(raw))
         bg_mu, _ = self.bg_enc(batch.bg_points / self.extent, batch.bg_colors, batch.bg_points[..., :0],
                                torch.ones_like(batch.bg_points[..., 0]))
-        return {"labels": lab.numpy(), "raw_labels": raw.numpy(), "poses": poses, "z": z_mu.numpy(), "masks": masks.numpy(), "z_bg": bg_mu,
+        return {"labels": lab.numpy(), "raw_labels": raw.numpy(), "poses": poses, "seeds": seeds.numpy(), "z": z_mu.numpy(), "masks": masks.numpy(), "z_bg": bg_mu,
                 "z_t": z_mu, "R_t": R, "T_t": T}
 
     @torch.no_grad()

@@ -141,13 +141,16 @@ class PointUNet(nn.Module):
 
 
 def icsbp(c: torch.Tensor, scope0: torch.Tensor, n_slots: int, log_sigma: torch.Tensor,
-          generator: torch.Generator | None = None, eps: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+          generator: torch.Generator | None = None, eps: float = 1e-6, fixed_seeds: torch.Tensor | None = None
+          ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Instance-colouring stick-breaking (fp32).
 
     c: (B, N, D) clustering embedding; scope0: (B, N) initial scope s_0 = p_obj.
     Returns masks (B, N, n_slots + 1) whose last channel is the redundant scope m_K,
     seeds (B, n_slots) point indices, active (B, n_slots) float (0 = idle slot).
     With the background mask m_0 = 1 - s_0 in front, masks sum to one.
+    fixed_seeds: (B, F) point indices used as the seeds of the first F slots (-1 = sample), as ObPose reuses
+    the seeds of the first frame of a video for the later frames (slot identity over time).
     """
     c = c.float()
     B, N, _ = c.shape
@@ -155,11 +158,15 @@ def icsbp(c: torch.Tensor, scope0: torch.Tensor, n_slots: int, log_sigma: torch.
     sigma = log_sigma.float().exp()
     ar = torch.arange(B, device=c.device)
     masks, seeds, active = [], [], []
-    for _ in range(n_slots):
+    for k in range(n_slots):
         u = torch.rand(B, N, generator=generator, device=c.device)
         seed = torch.argmax(u * s.detach(), dim=1)  # (B,)
         draw = torch.rand(B, N, generator=generator, device=c.device) < s.detach()
         act = draw.any(dim=1).float()  # a Bernoulli(s) draw that selects no point = idle slot
+        if fixed_seeds is not None and k < fixed_seeds.shape[1]:
+            use = fixed_seeds[:, k] >= 0
+            seed = torch.where(use, fixed_seeds[:, k].clamp_min(0), seed)
+            act = torch.where(use, torch.ones_like(act), act)
         d2 = ((c - c[ar, seed][:, None]) ** 2).sum(-1)  # (B, N)
         alpha = torch.exp(-d2 / sigma).clamp(eps, 1.0 - eps)
         m = s * alpha * act[:, None]

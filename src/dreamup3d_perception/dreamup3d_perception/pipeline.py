@@ -22,8 +22,7 @@ from scipy.spatial import cKDTree
 
 from dreamup3d_perception.checkpoint import load_model
 from dreamup3d_perception.model import Batch, DreamUp3D, Views, occupancy
-from dreamup3d_perception.preprocess import ModelInput, in_workspace, prepare_input, to_table, validate_frame
-from workcell.geometry import deproject_depth
+from dreamup3d_perception.preprocess import ModelInput, in_workspace, prepare_input, validate_frame
 from workcell.records import ObjectEstimate, Pose, RGBDFrame, SceneEstimate
 
 
@@ -39,6 +38,7 @@ class PipelineConfig:
     reconstruct: bool = False  # also decode each object's occupied voxels (ObjectEstimate.points)
     recon_voxels: int = 24  # voxels per side of the decoded box
     seed: int = 0  # seeds of IC-SBP are sampled from a generator seeded with this at every frame
+    seed_radius_m: float = 0.03  # a previous frame's seed is reused if a current point lies this close
     threads: int = 1
 
 
@@ -60,10 +60,22 @@ class DreamUp3DPipeline:
         self.cfg = config or PipelineConfig()
         self._prev: list[tuple[str, np.ndarray, np.ndarray]] = []  # (id, centre world, latent)
         self._next_id = 1
+        self._seeds_world: np.ndarray | None = None  # (F, 3) IC-SBP seed positions of the previous frame
 
     def reset(self) -> None:
         self._prev = []
         self._next_id = 1
+        self._seeds_world = None
+
+    def _fixed_seeds(self, mi: ModelInput) -> torch.Tensor | None:
+        """Previous frame's seeds -> the nearest current points (within seed_radius_m), as ObPose reuses seeds."""
+        if self._seeds_world is None or not len(self._seeds_world):
+            return None
+        R, t = mi.T_world_table[:3, :3], mi.T_world_table[:3, 3]
+        p = (self._seeds_world - t) @ R
+        d, j = cKDTree(mi.points).query(p, k=1)
+        j = np.where(d <= self.cfg.seed_radius_m, j, -1)
+        return torch.as_tensor(j[None], dtype=torch.long)
 
     # -------------------------------------------------------------- ids
     def _assign_ids(self, centres: list[np.ndarray], latents: list[np.ndarray]) -> list[str]:
@@ -101,7 +113,7 @@ class DreamUp3DPipeline:
         batch = frame_batch(mi, frame)
         g = torch.Generator().manual_seed(self.cfg.seed)
         t1 = time.perf_counter()
-        out = self.model.infer(batch, g)
+        out = self.model.infer(batch, g, fixed_seeds=self._fixed_seeds(mi))
         timings["model"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         labels = out["labels"][0].copy()  # (N,) slot index 1..S, 0 = background
@@ -111,42 +123,48 @@ class DreamUp3DPipeline:
         if orphan.any() and (labels > 0).any():
             _, j = cKDTree(mi.points[labels > 0]).query(mi.points[orphan], k=1)
             labels[orphan] = labels[labels > 0][j]
-        # label every foreground pixel at the input resolution by its nearest model point
-        pts_cam, idx = deproject_depth(frame.depth, frame.camera, stride=1)
-        T_wc = frame.T_world_camera if frame.T_world_camera is not None else np.eye(4)
-        pts_w = pts_cam @ T_wc[:3, :3].T + T_wc[:3, 3]
-        pt = to_table(pts_w, mi.T_world_table)
+        # label every foreground pixel of the preprocessing grid (stride 1 at 128 px, 2 at 640 px) by its
+        # nearest model point, fill depth holes, and upsample the label grid to the input size
+        st = mi.stride
+        pt, idx = mi.pixel_points, mi.pixel_index
         fg = in_workspace(pt, pcfg) & (pt[:, 2] > self.cfg.pixel_fg_height_m)
         d, nn = cKDTree(mi.points).query(pt[fg], k=1, distance_upper_bound=self.cfg.label_radius_m)
         hit = np.isfinite(d)
-        pix_lab = np.zeros(len(pt), np.int64)
-        fg_idx = np.flatnonzero(fg)
-        pix_lab[fg_idx[hit]] = labels[nn[hit]]
-        slot_img = np.zeros(H * W, np.int64)
-        slot_img[idx] = pix_lab
-        slot_img = self._fill_holes(slot_img.reshape(H, W), frame.depth).reshape(-1)
+        Hs, Ws = (H + st - 1) // st, (W + st - 1) // st
+        grid = np.zeros(Hs * Ws, np.int64)
+        fg_idx = idx[np.flatnonzero(fg)[hit]]
+        grid[(fg_idx // W) // st * Ws + (fg_idx % W) // st] = labels[nn[hit]]
+        grid = self._fill_holes(grid.reshape(Hs, Ws), frame.depth[::st, ::st])
+        slot_img = np.repeat(np.repeat(grid, st, 0), st, 1)[:H, :W].reshape(-1)
         objects: list[ObjectEstimate] = []
         centres, latents, slots = [], [], []
         S = self.model.cfg.segmentation.n_slots
+        counts = np.bincount(slot_img, minlength=S + 2)
         for s in range(1, S + 1):
-            if not poses.valid[0, s - 1] or (slot_img == s).sum() < self.cfg.min_pixels:
+            if not poses.valid[0, s - 1] or counts[s] < self.cfg.min_pixels:
                 slot_img[slot_img == s] = 0
                 continue
             T_to = np.eye(4)
             T_to[:3, :3], T_to[:3, 3] = poses.R[0, s - 1], poses.T[0, s - 1]
             T_wo = mi.T_world_table @ T_to
-            centres.append(T_wo[:3, 3])
+            c_obs = mi.points[labels == s].mean(axis=0) if (labels == s).any() else poses.T[0, s - 1]
+            centres.append(mi.T_world_table[:3, :3] @ c_obs + mi.T_world_table[:3, 3])  # id matching: observed centroid
             latents.append(out["z"][0, s - 1].astype(np.float32))
             slots.append((s, T_wo))
         ids = self._assign_ids(centres, latents)
+        seed_idx = [out["seeds"][0, s - 1] for s, _ in slots]
+        sp = mi.points[seed_idx] if seed_idx else np.zeros((0, 3))
+        self._seeds_world = sp @ mi.T_world_table[:3, :3].T + mi.T_world_table[:3, 3]
         recon = self.reconstruct(out, mi) if self.cfg.reconstruct else {}
+        remap = np.zeros(S + 2, np.uint16)
         for k, ((s, T_wo), oid) in enumerate(zip(slots, ids)):
             mask_id = k + 1
-            mask.reshape(-1)[slot_img == s] = mask_id
+            remap[s] = mask_id
             objects.append(ObjectEstimate(
                 id=oid, mask_id=mask_id, score=float((labels == s).mean()), pose=Pose.from_matrix(T_wo),
                 size=poses.size[0, s - 1].astype(float), latent=latents[k], class_id="",
                 points=recon.get(s)))
+        mask = remap[slot_img].reshape(H, W)
         timings["postprocess"] = time.perf_counter() - t2
         timings["total"] = time.perf_counter() - t0
         extras = {"T_world_table": mi.T_world_table}

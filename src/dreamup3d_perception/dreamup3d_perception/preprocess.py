@@ -35,6 +35,9 @@ class ModelInput:
     bg_colors: np.ndarray
     T_world_table: np.ndarray
     n_fg: int
+    pixel_points: np.ndarray | None = None  # (M, 3) every deprojected pixel of the stride grid, table frame
+    pixel_index: np.ndarray | None = None  # (M,) their flat indices in the full-resolution image
+    stride: int = 1
 
 
 def validate_frame(frame: RGBDFrame) -> None:
@@ -76,8 +79,8 @@ def fit_plane(pts: np.ndarray, threshold: float, iterations: int, rng: np.random
     counts = (np.abs(sub @ normals.T + d) < threshold).sum(axis=0)  # (I,)
     best = int(np.argmax(counts))
     n, dd = normals[best], d[best]
-    inl = pts[np.abs(pts @ n + dd) < threshold]
-    if len(inl) >= 3:  # least-squares refit
+    inl = sub[np.abs(sub @ n + dd) < threshold]
+    if len(inl) >= 3:  # least-squares refit (on the voting subset)
         c0 = inl.mean(axis=0)
         _, _, vt = np.linalg.svd(inl - c0, full_matrices=False)
         n = vt[2]
@@ -169,6 +172,8 @@ def in_workspace(pts_t: np.ndarray, cfg: PreprocessConfig) -> np.ndarray:
 def sample_rows(n_have: int, n_want: int, rng: np.random.Generator) -> np.ndarray:
     if n_have == 0:
         return np.zeros(0, dtype=np.int64)
+    if n_have > 8 * n_want:  # a permutation of a large set is slow; repeats are then rare and harmless
+        return rng.integers(0, n_have, size=n_want)
     return rng.choice(n_have, size=n_want, replace=n_have < n_want)
 
 
@@ -178,7 +183,7 @@ def prepare_input(frame: RGBDFrame, cfg: PreprocessConfig, rng: np.random.Genera
     rng = rng if rng is not None else np.random.default_rng(0)
     validate_frame(frame)
     stride = stride if stride is not None else (cfg.pixel_stride if frame.depth.shape[1] > 256 else 1)
-    pts, cols, _ = frame_points(frame, stride)
+    pts, cols, pix = frame_points(frame, stride)
     if len(pts) < 100:
         raise InputError("depth has too few valid points")
     T_wt = estimate_table(pts, frame, cfg, rng)
@@ -200,7 +205,8 @@ def prepare_input(frame: RGBDFrame, cfg: PreprocessConfig, rng: np.random.Genera
         sel = np.zeros(cfg.n_points, dtype=np.int64)
     bsel = bg_idx[sample_rows(len(bg_idx), cfg.n_bg_points, rng)] if len(bg_idx) else np.zeros(cfg.n_bg_points, np.int64)
     return ModelInput(points=pt[sel], colors=cols[sel].astype(np.float32), bg_points=pt[bsel],
-                      bg_colors=cols[bsel].astype(np.float32), T_world_table=T_wt, n_fg=n_fg)
+                      bg_colors=cols[bsel].astype(np.float32), T_world_table=T_wt, n_fg=n_fg,
+                      pixel_points=pt, pixel_index=pix, stride=stride)
 
 
 def free_space_mask(points_world: np.ndarray, depth: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray,

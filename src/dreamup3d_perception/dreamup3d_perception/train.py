@@ -24,7 +24,9 @@ from dreamup3d_perception.checkpoint import read_checkpoint, save_checkpoint
 from dreamup3d_perception.config import DreamUp3DConfig, check_compatible, get_preset
 from dreamup3d_perception.data import load_or_build_cache, make_batch, scene_files, valid_items, view_frame
 from dreamup3d_perception.model import DreamUp3D
+from dreamup3d_perception.pipeline import DreamUp3DPipeline, PipelineConfig
 from workcell.errors import CheckpointError, InputError
+from workcell.metrics.segmentation import ari_fg, msc
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -42,8 +44,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def validate(model: DreamUp3D, root: str, n_scenes: int, seed: int = 0) -> dict[str, float]:
     """ARI-FG / MSC-FG of view 0 of the first n validation scenes, through the full pipeline."""
-    from dreamup3d_perception.pipeline import DreamUp3DPipeline, PipelineConfig
-    from workcell.metrics.segmentation import ari_fg, msc
 
     was = model.training
     model.eval()
@@ -108,7 +108,9 @@ def run(args: argparse.Namespace) -> int:
     items = valid_items(cache)
     if not items:
         raise CheckpointError("no usable training views (every view empty after preprocessing)")
-    has_val = (Path(args.data) / "val").is_dir()
+    def has_val() -> bool:  # the val split may still be being generated when training starts
+        d = Path(args.data) / "val"
+        return d.is_dir() and any(d.glob("scene_*.npz"))
     log = open(out / "log.jsonl", "a")
     t_start = time.monotonic()
     t_ckpt = t_val = t_start
@@ -150,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
             log.flush()
         now = time.monotonic()
         done = it >= cfg.train.max_iters or now - t_start > limit_s
-        if has_val and (now - t_val > cfg.train.val_every_s or done):
+        if (now - t_val > cfg.train.val_every_s or done) and has_val():
             metrics = validate(model, args.data, cfg.train.val_scenes, seed)
             t_val = time.monotonic()
             log.write(json.dumps({"it": it, "val": metrics}) + "\n")
@@ -162,13 +164,13 @@ def run(args: argparse.Namespace) -> int:
             t_ckpt = time.monotonic()
             checkpoint("last")
         elif now - t_ckpt > cfg.train.ckpt_every_s or done:
-            checkpoint("last" if has_val else "best")
+            checkpoint("last")
             t_ckpt = time.monotonic()
         if done:
             break
     bar.close()
     checkpoint("last")
-    if not has_val:
+    if best < 0:  # never validated: the last weights are the deliverable
         checkpoint("best")
     log.close()
     print(f"stopped at iteration {it}; best val ARI-FG {best:.3f}; checkpoints in {out}")
