@@ -270,3 +270,35 @@ def test_recorder_starts_from_the_launch_file(tmp_path: Path, repo_root: Path) -
 
     with open(next(bag.glob("*.mcap")), "rb") as f:
         assert {c.compression for c in make_reader(f).get_summary().chunk_indexes} == {"zstd"}
+
+
+def test_play_rate_0_with_topic_selection_and_start_offset(tmp_path: Path) -> None:
+    src = tmp_path / "src"
+    n = 20
+    colour: list[bytes] = []
+    with BagWriter(src) as w:
+        w.add_topic(TopicInfo(TOPIC_COLOR_IMAGE, "sensor_msgs/msg/Image", [make_qos("reliable", depth=10)]))
+        w.add_topic(TopicInfo(TOPIC_TF_STATIC, "tf2_msgs/msg/TFMessage", [latched_qos_dict()]))
+        w.write(TOPIC_TF_STATIC, serialize_message(static_tf(CFG)), CFG.start_ns)
+        for i in range(n):
+            data = serialize_message(frame_messages(CFG, i)[TOPIC_COLOR_IMAGE])
+            w.write(TOPIC_COLOR_IMAGE, data, stamp_ns(CFG, i) + 1_000_000)
+            colour.append(data)
+    out = tmp_path / "replayed"
+    rec = start([str(BIN / "workcell"), "record", "-o", str(out), TOPIC_COLOR_IMAGE, TOPIC_TF_STATIC,
+                 "--stats-period", "0"], tmp_path / "rec.log")
+    try:
+        play = subprocess.run([str(BIN / "workcell"), "play", str(src), "--rate", "0", "--topics", TOPIC_COLOR_IMAGE,
+                               "--start", "0.3", "--wait-for-subscribers", "30"],
+                              capture_output=True, text=True, timeout=120, env=ros_environment())
+        assert play.returncode == 0, play.stderr
+        time.sleep(0.5)
+    finally:
+        assert stop(rec) == 0
+    conns, messages = read_with_rosbags(out)
+    assert set(conns) == {TOPIC_COLOR_IMAGE}  # /tf_static was not selected: never published
+    first = next(i for i in range(n) if stamp_ns(CFG, i) + 1_000_000 >= CFG.start_ns + 300_000_000)
+    got = [raw for _, _, _, raw in messages]
+    assert got == colour[first:]  # every frame from 0.3 s on, in order, none lost at full speed
+    times = np.array([t for _, t, _, _ in messages], dtype=np.int64)
+    assert (times[-1] - times[0]) * 1e-9 < (n - 1 - first) / RATE  # faster than real time
