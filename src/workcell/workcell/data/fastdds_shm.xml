@@ -13,7 +13,7 @@
     <transport_descriptor>
       <transport_id>workcell_shm</transport_id>
       <type>SHM</type>
-      <segment_size>8388608</segment_size>
+      <segment_size>67108864</segment_size>
       <maxMessageSize>4194304</maxMessageSize>
     </transport_descriptor>
   </transport_descriptors>
