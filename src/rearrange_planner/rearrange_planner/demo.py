@@ -183,6 +183,15 @@ def run(args: argparse.Namespace) -> int:
             "message": result.message, "steps": result.steps, "tol_cm": 2, "tol_deg": 15,
             "bag": "none (--no-record)" if args.no_record else str(bag), "wall_s": time.monotonic() - t0}
     report = write_report(out, stages, rows, meta, log_lines)
+    import json
+
+    (out / "result.json").write_text(json.dumps({
+        **{k: (str(v) if isinstance(v, Path) else v) for k, v in meta.items()},
+        "objects": [{"name": r.name, "goal_xy": r.goal_xy.tolist(), "final_xy": r.final_xy.tolist(),
+                     "distance_m": r.distance_m, "yaw_error_deg": r.yaw_error_deg, "on_table": r.on_table,
+                     "success": r.success} for r in rows],
+        "mean_distance_m": float(np.mean([r.distance_m for r in rows])),
+    }, indent=1))
     say("\nResult per object (ground truth from the simulator; success = within 2 cm and 15 deg of the goal):\n")
     say(format_table(rows))
     mean = float(np.mean([r.distance_m for r in rows]))
