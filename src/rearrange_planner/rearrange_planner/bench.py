@@ -74,7 +74,7 @@ def run_row(perception: str, counts: list[int], episodes: int, first: int, confi
     with Workcell(SimConfig()) as wc:
         for n in counts:
             task = task_for_objects(n)
-            errs, succ, steps, secs, statuses, seeds, yaw_errs = [], [], [], [], {}, [], []
+            errs, succ, steps, secs, statuses, seeds, yaw_errs, per_ep = [], [], [], [], {}, [], [], []
             bar = tqdm(range(first, first + episodes), desc=f"{perception} {task.name}", unit="ep", file=sys.stderr)
             for i in bar:
                 seed = task.episode_seed(i)
@@ -91,6 +91,11 @@ def run_row(perception: str, counts: list[int], episodes: int, first: int, confi
                 steps.append(len(ep.result.steps))
                 secs.append(ep.seconds)
                 statuses[ep.result.status] = statuses.get(ep.result.status, 0) + 1
+                per_ep.append({"seed": seed, "status": ep.result.status, "message": ep.result.message,
+                               "errors_m": {o.name: round(o.error_m, 4) for o in ep.objects},
+                               "steps": [f"{r.action.kind.value} {r.object_id}: "
+                                         f"{'ok' if r.outcome and r.outcome.success else 'failed ' + (r.outcome.failure if r.outcome else '')}"
+                                         for r in ep.result.steps]})
                 bar.set_postfix(mean_m=f"{np.mean(errs):.3f}")
             e = np.array(errs, float)
             row["tasks"][task.name] = {
@@ -103,6 +108,7 @@ def run_row(perception: str, counts: list[int], episodes: int, first: int, confi
                 "mean_steps": float(np.mean(steps)) if steps else math.nan,
                 "seconds_per_episode": float(np.mean(secs)) if secs else math.nan,
                 "status": statuses,
+                "per_episode": per_ep,
             }
     return row
 
