@@ -184,3 +184,16 @@ def test_bad_requests_raise_project_errors(wc):
         wc.surface_points("no_such_object", 10)
     with pytest.raises(ConfigError):
         Workcell(SimConfig(renderer="vulkan"))
+
+
+def test_one_egl_workcell_per_process(wc):
+    """pybullet's EGL plugin shares one display per process: a second Workcell gets the
+    tiny renderer ("auto") or a clear error ("egl"), and the first keeps rendering."""
+    if wc.renderer_name != "egl":
+        pytest.skip("the EGL renderer is not available here")
+    with Workcell(SimConfig(camera=CameraConfig.d435(64, 48))) as other:
+        assert other.renderer_name == "tiny"
+    with pytest.raises(SimError, match="EGL"):
+        Workcell(SimConfig(renderer="egl"))
+    wc.reset(seed=0, n_objects=2)
+    assert wc.render(camera=CameraConfig.d435(64, 48)).frame.rgb.any()

@@ -18,3 +18,5 @@
     renderer: auto             # auto | egl | tiny
     publish_ground_truth: true
     ground_truth_every: 1      # segmentation + ground truth on every n-th frame
+    render_scale: 1.0          # render smaller and upsample (nearest): faster, less detail
+    robot_meshes: visual       # visual | collision (coarse Panda, faster to draw)

@@ -32,6 +32,14 @@ launch:
     default: "1"
     description: "segmentation and ground truth on every n-th frame only"
 - arg:
+    name: render_scale
+    default: "1.0"
+    description: "render at this fraction of the resolution and upsample (nearest)"
+- arg:
+    name: robot_meshes
+    default: "visual"
+    description: "draw the Panda with its visual (detailed) or collision (coarse, faster) meshes"
+- arg:
     name: renderer
     default: "auto"
     description: "auto (EGL if it loads, else tiny), egl or tiny"
@@ -58,3 +66,7 @@ launch:
       value: "$(var ground_truth_every)"
     - name: renderer
       value: "$(var renderer)"
+    - name: render_scale
+      value: "$(var render_scale)"
+    - name: robot_meshes
+      value: "$(var robot_meshes)"

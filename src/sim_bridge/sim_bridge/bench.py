@@ -33,6 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--render", action=argparse.BooleanOptionalAction, default=True, help="render timings")
     parser.add_argument("--ros", action=argparse.BooleanOptionalAction, default=True,
                         help="camera topic rate over ROS with the node in its own process")
+    parser.add_argument("--figures", action=argparse.BooleanOptionalAction, default=False,
+                        help="also write PNG figures (catalogue, a push episode, depth noise)")
     parser.add_argument("--seconds", type=float, default=12.0, help="measuring time per ROS rate case")
     parser.add_argument("--resolutions", default="640x480,424x240", help="resolutions of the ROS rate cases")
     parser.add_argument("--renderers", default="egl,tiny", help="renderers to time")
@@ -171,10 +173,11 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
     from sim_bridge.core import CameraConfig, SimConfig, Workcell
 
     rows = []
-    for renderer in renderers:
-        for w, h in ((640, 480), (424, 240), (320, 240), (128, 128)):
+    cases = [(r, w, h, "visual") for r in renderers for w, h in ((640, 480), (424, 240), (320, 240), (128, 128))]
+    cases += [(r, 640, 480, "collision") for r in renderers]
+    for renderer, w, h, meshes in cases:
             cam = CameraConfig.d435(w, h)
-            with Workcell(SimConfig(camera=cam, renderer=renderer)) as wc:
+            with Workcell(SimConfig(camera=cam, renderer=renderer, robot_meshes=meshes)) as wc:
                 if renderer == "egl" and wc.renderer_name != "egl":
                     rows.append({"renderer": renderer, "resolution": f"{w}x{h}", "error": "EGL did not load"})
                     continue
@@ -200,7 +203,7 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
                 for _ in range(frames):
                     wc.render_raw()
                 raw_static = (time.perf_counter() - t1) / frames
-                rows.append({"renderer": wc.renderer_name, "resolution": f"{w}x{h}",
+                rows.append({"renderer": wc.renderer_name, "resolution": f"{w}x{h}", "robot_meshes": meshes,
                              "static_frame_ms": round(1000 * static, 1), "moving_frame_ms": round(1000 * moving, 1),
                              "moving_render_plus_noise_ms": round(1000 * float(np.median(t_render)), 1),
                              "noise_and_masks_ms": round(1000 * (static - raw_static), 1),
@@ -216,7 +219,7 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
                        "(all threads, llvmpipe included) per moving frame, which does not depend on what else runs on "
                        "the machine: 1000 / cpu ms is the rate with the cores to itself (an upper bound when llvmpipe "
                        "uses both cores)"}
-    table = "\n".join(f"| {r['renderer']} | {r['resolution']} | {r.get('moving_frame_ms', '-')} | {r.get('moving_fps', '-')} | "
+    table = "\n".join(f"| {r['renderer']} | {r['resolution']} | {r.get('robot_meshes', '-')} | {r.get('moving_frame_ms', '-')} | {r.get('moving_fps', '-')} | "
                       f"{r.get('moving_cpu_ms_per_frame', '-')} | {r.get('moving_fps_if_cpu_free', '-')} | "
                       f"{r.get('static_frame_ms', '-')} | {r.get('static_fps', '-')} | {r.get('noise_and_masks_ms', '-')} | "
                       f"{r.get('load_avg_1m', '-')} |" for r in rows)
@@ -224,8 +227,8 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
 
 `{data['command']}`; load average at start {data['machine']['load_avg_1m_at_start']} on {data['machine']['cpus']} cores.
 
-| renderer | resolution | moving: wall ms/frame (incl. 16 physics steps) | moving fps | moving: CPU ms/frame | fps with free CPU | static: ms/frame | static fps | noise + masks ms | load avg |
-|---|---|---|---|---|---|---|---|---|---|
+| renderer | resolution | robot meshes | moving: wall ms/frame (incl. 16 physics steps) | moving fps | moving: CPU ms/frame | fps with free CPU | static: ms/frame | static fps | noise + masks ms | load avg |
+|---|---|---|---|---|---|---|---|---|---|---|
 {table}
 
 {data['explain']}.
@@ -258,7 +261,7 @@ def free_target(poses: list, index: int, min_other: float = 0.22) -> np.ndarray:
     return np.array([0.0, -0.2])
 
 
-def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: int) -> dict:
+def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: int, robot_meshes: str = "visual") -> dict:
     import rclpy
     from rclpy.action import ActionClient
     from rclpy.executors import SingleThreadedExecutor
@@ -277,8 +280,9 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: in
     if not launch.exists():
         launch = Path("ros_ws/launch/sim.launch.yaml")
     args = {"resolution": resolution, "rate_hz": str(rate_hz), "scene_seed": "2000003", "object_count": "3",
-            "ground_truth_every": str(gt_every)}
-    out: dict = {"resolution": resolution, "rate_hz_requested": rate_hz, "ground_truth_every": gt_every}
+            "ground_truth_every": str(gt_every), "robot_meshes": robot_meshes}
+    out: dict = {"resolution": resolution, "rate_hz_requested": rate_hz, "ground_truth_every": gt_every,
+                 "robot_meshes": robot_meshes}
     with LaunchSession(launch, args, extra=[]) as s:
         ctx = rclpy.Context()
         rclpy.init(context=ctx)
@@ -358,7 +362,7 @@ def bench_ros_rate(resolutions: list[str], seconds: float, out: Path) -> dict:
     apply_ros_environment()
     cases = [_ros_rate_case(res, seconds, 15.0, 1) for res in resolutions]
     if "640x480" in resolutions:
-        cases.append(_ros_rate_case("640x480", seconds, 15.0, 3))
+        cases.append(_ros_rate_case("640x480", seconds, 15.0, 3, "collision"))
     data = {"benchmark": "camera_rate", "command": f"workcell bench sim --pick-place 0 --no-render --resolutions {','.join(resolutions)}",
             "target_hz": 15.0, "cases": cases, "machine": _machine(),
             "explain": "the node (own process) renders at rate_hz=15 of simulated time with real_time_factor 1; this "
@@ -366,7 +370,7 @@ def bench_ros_rate(resolutions: list[str], seconds: float, out: Path) -> dict:
                        "CPU ms/frame = CPU time of the node process (all threads) per published frame, and 1000 / that "
                        "(capped at 15) is the rate when the node has the CPU to itself"}
     table = "\n".join(
-        f"| {c['resolution']} | {c['ground_truth_every']} | {c['renderer']} | {c['idle']['color_hz']} | "
+        f"| {c['resolution']} | {c['ground_truth_every']} | {c['robot_meshes']} | {c['renderer']} | {c['idle']['color_hz']} | "
         f"{c['arm_moving']['color_hz']} | {c['arm_moving']['node_cpu_ms_per_frame']} | {c['arm_moving']['hz_if_cpu_free']} | "
         f"{c['arm_moving']['max_gap_ms']} | {c['idle']['synced_triples']}/{c['idle']['color_msgs']} | "
         f"{c['pick_place']['success']} | {c['arm_moving']['load_avg_1m']} |" for c in cases)
@@ -375,8 +379,8 @@ def bench_ros_rate(resolutions: list[str], seconds: float, out: Path) -> dict:
 `{data['command']}`; load average at start {data['machine']['load_avg_1m_at_start']} on {data['machine']['cpus']} cores.
 Target: 15 Hz at 640x480 while physics runs.
 
-| resolution | GT every | renderer | idle Hz | arm moving Hz | node CPU ms/frame (moving) | Hz with free CPU (moving) | max gap moving ms | synced triples (idle) | pick-place ok | load avg |
-|---|---|---|---|---|---|---|---|---|---|---|
+| resolution | GT every | robot meshes | renderer | idle Hz | arm moving Hz | node CPU ms/frame (moving) | Hz with free CPU (moving) | max gap moving ms | synced triples (idle) | pick-place ok | load avg |
+|---|---|---|---|---|---|---|---|---|---|---|---|
 {table}
 
 {data['explain']}.
@@ -390,6 +394,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.pick_place < 0 or args.seconds <= 0:
         raise ConfigError("--pick-place must be >= 0 and --seconds > 0")
+    if args.figures:
+        from sim_bridge.figures import catalogue_figure, depth_figure, push_figure
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        for make in (catalogue_figure, push_figure, depth_figure):
+            print("wrote", make(args.out))
     if args.render:
         bench_render([r for r in args.renderers.split(",") if r], args.out)
     if args.pick_place:

@@ -43,6 +43,8 @@ class BridgeConfig:
     renderer: auto | egl | tiny. publish_ground_truth: the /sim/ground_truth/* topics.
     ground_truth_every: render the segmentation (and publish the ground truth) on every
     n-th frame only; the mask pass is ~45% of an EGL render, so 2-3 buys camera rate.
+    render_scale: render at this fraction of the resolution and upsample (nearest).
+    robot_meshes: "visual" (detailed) or "collision" (coarse Panda, faster to draw).
     """
 
     rate_hz: float = 15.0
@@ -62,6 +64,8 @@ class BridgeConfig:
     renderer: str = "auto"
     publish_ground_truth: bool = True
     ground_truth_every: int = 1
+    render_scale: float = 1.0
+    robot_meshes: str = "visual"
 
     def validate(self) -> None:
         if not 0.5 <= self.rate_hz <= 90.0:
@@ -91,17 +95,22 @@ class BridgeConfig:
             raise ConfigError(f"real_time_factor must be in [0, 20] (0 = as fast as possible), got {self.real_time_factor}")
         if not 1 <= self.ground_truth_every <= 100:
             raise ConfigError(f"ground_truth_every must be in [1, 100], got {self.ground_truth_every}")
+        if not 0.1 <= self.render_scale <= 1.0:
+            raise ConfigError(f"render_scale must be in [0.1, 1], got {self.render_scale}")
+        if self.robot_meshes not in ("visual", "collision"):
+            raise ConfigError(f"robot_meshes must be 'visual' or 'collision', got {self.robot_meshes!r}")
         if self.renderer not in RENDERERS:
             raise ConfigError(f"renderer must be one of {RENDERERS}, got {self.renderer!r}")
 
     def camera(self) -> CameraConfig:
-        cam = CameraConfig.preset(self.camera_model, self.resolution)
+        cam = CameraConfig.preset(self.camera_model, self.resolution, render_scale=float(self.render_scale))
         if self.camera_mount == "hand":
             return cam.on_hand()
         return cam.look_at(self.camera_eye, self.camera_target)
 
     def sim_config(self) -> SimConfig:
-        return SimConfig(seed=int(self.seed), camera=self.camera(), noise=NoiseConfig(), renderer=self.renderer)
+        return SimConfig(seed=int(self.seed), camera=self.camera(), noise=NoiseConfig(), renderer=self.renderer,
+                         robot_meshes=self.robot_meshes)
 
 
 PARAMETER_HELP: dict[str, str] = {
@@ -121,6 +130,9 @@ PARAMETER_HELP: dict[str, str] = {
     "real_time_factor": "simulated seconds per wall second (0 = as fast as possible)",
     "renderer": "auto (EGL if it loads, else tiny), egl or tiny",
     "publish_ground_truth": "publish /sim/ground_truth/instance_mask and /sim/ground_truth/objects",
+    "render_scale": "render at this fraction of the resolution and upsample (nearest) to it: faster, less detail "
+                    "(1 = full resolution)",
+    "robot_meshes": "draw the Panda with its 'visual' (detailed) or 'collision' (coarse, faster) meshes",
     "ground_truth_every": "segmentation and ground truth on every n-th frame only (1 = every frame; the mask pass "
                           "costs ~45% of an EGL render)",
 }

@@ -78,6 +78,9 @@ class CameraConfig:
     relative to the Panda hand link). T_*: optical frame -> parent, 4x4.
     near/far: render clip planes (m); depth_min/depth_max: the sensor's valid range (m);
     beyond it there is no return (0). model: "d435" | "d415" (for info only once built).
+    render_scale: render at this fraction of the size and upsample (nearest) to width x
+    height: faster, at the cost of detail (pixel blocks of 1/render_scale, depth edges
+    blocky, up to half an output pixel of lateral error). 1.0 = full resolution.
     """
 
     width: int = 640
@@ -96,6 +99,7 @@ class CameraConfig:
     far: float = 6.0
     depth_min: float = 0.2
     depth_max: float = 4.0
+    render_scale: float = 1.0
 
     # --- presets ------------------------------------------------------------------------
     @staticmethod
@@ -139,6 +143,8 @@ class CameraConfig:
             raise ConfigError(f"camera mount must be 'stand' or 'hand', got {self.mount!r}")
         if not 0 < self.near < self.far:
             raise ConfigError("camera clip planes must satisfy 0 < near < far")
+        if not 0.1 <= self.render_scale <= 1.0:
+            raise ConfigError(f"camera render_scale must be in [0.1, 1], got {self.render_scale}")
 
     def model_record(self) -> CameraModel:
         K = np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])

@@ -3,7 +3,8 @@
 Depth (applied to the clean optical-frame Z image, in this order):
 1. missing returns at grazing angles: a pixel whose surface normal makes an angle
    theta with the viewing ray is dropped with probability clip((theta - grazing_start) /
-   (grazing_end - grazing_start), 0, 1);
+   (grazing_end - grazing_start), 0, 1) (normals from central differences of the
+   deprojected points on a 2x-subsampled image);
 2. missing returns at depth edges: a pixel next to a depth jump larger than edge_jump is
    dropped with probability edge_drop (stereo matching fails at occlusion boundaries);
 3. random speckle dropouts with probability dropout;
@@ -116,11 +117,17 @@ def apply_depth_noise(depth: np.ndarray, K: np.ndarray, cfg: NoiseConfig, rng: n
     z = depth.astype(np.float32)
     valid = z > 0
     fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
-    cos_t = _cos_incidence(z, fx, fy, cx, cy)
-    p_drop = np.zeros(z.shape, np.float32)
+    # incidence angles on a 2x-subsampled image (a smooth quantity), used at full size
+    H, W = z.shape
+    half = H >= 64 and W >= 64
+    zs = z[::2, ::2] if half else z
+    f = 2.0 if half else 1.0
+    cos_t = _cos_incidence(zs, fx / f, fy / f, (cx + 0.5) / f - 0.5, (cy + 0.5) / f - 0.5)
+    p_small = np.zeros(zs.shape, np.float32)
     steep = cos_t < np.cos(cfg.grazing_start)  # arccos only where it matters
     theta = np.arccos(np.clip(cos_t[steep], 0.0, 1.0))
-    p_drop[steep] = np.clip((theta - cfg.grazing_start) / (cfg.grazing_end - cfg.grazing_start), 0.0, 1.0)
+    p_small[steep] = np.clip((theta - cfg.grazing_start) / (cfg.grazing_end - cfg.grazing_start), 0.0, 1.0)
+    p_drop = np.repeat(np.repeat(p_small, 2, axis=0), 2, axis=1)[:H, :W] if half else p_small
     # depth edges: jump to any 4-neighbour larger than edge_jump
     jump = np.zeros(z.shape, dtype=bool)
     dx = np.abs(np.diff(z, axis=1)) > cfg.edge_jump

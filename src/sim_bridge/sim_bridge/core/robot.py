@@ -37,12 +37,13 @@ class PandaConfig:
 class Panda:
     """The arm in one pybullet client: reset, IK, joint position targets, gripper."""
 
-    def __init__(self, client, base_position: np.ndarray, cfg: PandaConfig | None = None) -> None:
+    def __init__(self, client, base_position: np.ndarray, cfg: PandaConfig | None = None,
+                 urdf: str = "franka_panda/panda.urdf") -> None:
         self.c = client
         self.cfg = cfg or PandaConfig()
         self.base_position = np.asarray(base_position, float)
         flags = client.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT if hasattr(client, "URDF_USE_SELF_COLLISION_EXCLUDE_PARENT") else 0
-        self.uid = client.loadURDF("franka_panda/panda.urdf", self.base_position.tolist(), [0, 0, 0, 1],
+        self.uid = client.loadURDF(urdf, self.base_position.tolist(), [0, 0, 0, 1],
                                    useFixedBase=True, flags=flags)
         for j in FINGER_JOINTS:
             client.changeDynamics(self.uid, j, lateralFriction=self.cfg.finger_friction, spinningFriction=0.01,
@@ -157,3 +158,18 @@ class Panda:
             for k, j in enumerate(ARM_JOINTS + FINGER_JOINTS):
                 self.c.resetJointState(self.uid, j, float(saved[k]), float(vel[k]))
         return q if ok else None
+
+
+def low_poly_urdf(directory) -> str:
+    """Write a copy of panda.urdf whose visual meshes are its collision meshes (3.5k instead
+    of 115k triangles: about 25 ms less CPU per 640x480 frame on llvmpipe), return its path."""
+    from pathlib import Path
+
+    import pybullet_data
+
+    root = Path(pybullet_data.getDataPath()) / "franka_panda"
+    text = (root / "panda.urdf").read_text().replace("package://meshes/visual/", "package://meshes/collision/")
+    text = text.replace("package://meshes/", str(root / "meshes") + "/")
+    out = Path(directory) / "panda_low_poly.urdf"
+    out.write_text(text)
+    return str(out)

@@ -26,11 +26,17 @@ from pybullet_utils import bullet_client
 from sim_bridge.core import catalogue as cat
 from sim_bridge.core.camera import CameraConfig, view_gl
 from sim_bridge.core.noise import NoiseConfig, apply_color_noise, apply_depth_noise, clean_depth
-from sim_bridge.core.robot import EE_LINK, HAND_LINK, NAMES, Panda, PandaConfig
+from sim_bridge.core.robot import EE_LINK, HAND_LINK, NAMES, Panda, PandaConfig, low_poly_urdf
 from workcell.errors import ConfigError, SimError
 from workcell.records import ObjectState, Pose, RGBDFrame
 
 RENDERERS = ("auto", "egl", "tiny")
+
+# pybullet's EGL plugin shares one EGL display per process: unloading it (disconnecting a
+# client) breaks every other EGL client. So at most one Workcell per process uses EGL;
+# "auto" falls back to the tiny renderer while another one is alive.
+_EGL_LOCK = threading.Lock()
+_EGL_LIVE = [0]
 
 
 @dataclass
@@ -41,7 +47,8 @@ class SimConfig:
     camera/noise: the default camera and sensor noise model.
     renderer: "egl" (pybullet's EGL plugin, hardware OpenGL path; on a machine without a
     GPU Mesa's llvmpipe runs it), "tiny" (pybullet's CPU TinyRenderer) or "auto" (EGL if it
-    loads, else tiny).
+    loads and no other Workcell of this process uses it, else tiny: the plugin shares one
+    EGL display per process).
     time_step: physics step (s); 1/240 as pybullet and the thesis data use.
     settle_steps: physics steps after placing objects (they come to rest).
     workspace: (xmin, xmax, ymin, ymax) of object centres on the table, metres in world.
@@ -49,7 +56,11 @@ class SimConfig:
     n_objects_range: random object count when none is given (inclusive).
     min_gap: clearance between object footprints when placing (m).
     reuse_static_renders: skip the render when nothing moved since the last one at the same
-    camera (noise is still drawn fresh).
+    camera (noise is still drawn fresh); "moved" = a body position/quaternion component or a
+    joint changed by more than static_tolerance (1e-4: 0.1 mm, a fifteenth of a 640x480
+    pixel at 1 m) since that render (resting objects creep by ~1e-6 per step).
+    robot_meshes: "visual" (the URDF's detailed meshes, 115k triangles) or "collision"
+    (draw the Panda with its collision meshes: coarser look, ~25 ms less per 640x480 frame).
     egl_reconnect_every: with the EGL renderer, start a fresh pybullet client every n
     resets (the plugin does not free the graphics of removed bodies).
     """
@@ -68,11 +79,15 @@ class SimConfig:
     min_gap: float = 0.015
     reuse_static_renders: bool = True
     egl_reconnect_every: int = 20
+    static_tolerance: float = 1e-4
+    robot_meshes: str = "visual"
     panda: PandaConfig = field(default_factory=PandaConfig)
 
     def validate(self) -> None:
         if self.renderer not in RENDERERS:
             raise ConfigError(f"renderer must be one of {RENDERERS}, got {self.renderer!r}")
+        if self.robot_meshes not in ("visual", "collision"):
+            raise ConfigError(f"robot_meshes must be 'visual' or 'collision', got {self.robot_meshes!r}")
         if not 0 < self.time_step <= 0.05:
             raise ConfigError("time_step must be in (0, 0.05] s")
         lo, hi = self.n_objects_range
@@ -143,26 +158,43 @@ class Workcell:
             self._load_egl()
 
     def _load_egl(self) -> None:
-        egl = pkgutil.get_loader("eglRenderer")
-        plugin = -1
-        if egl is not None:
-            plugin = self.client.loadPlugin(egl.get_filename(), "_eglRendererPlugin")
-        if plugin < 0:
-            if self.cfg.renderer == "egl":
-                raise SimError("the EGL renderer plugin did not load (no EGL/OpenGL on this machine); use renderer='tiny'")
-            return
+        with _EGL_LOCK:
+            if _EGL_LIVE[0] > 0:
+                if self.cfg.renderer == "egl":
+                    self.client.disconnect()
+                    raise SimError("another Workcell in this process already uses the EGL renderer (pybullet's EGL "
+                                   "plugin allows one); close it or use renderer='tiny'")
+                return
+            egl = pkgutil.get_loader("eglRenderer")
+            plugin = -1
+            if egl is not None:
+                plugin = self.client.loadPlugin(egl.get_filename(), "_eglRendererPlugin")
+            if plugin < 0:
+                if self.cfg.renderer == "egl":
+                    self.client.disconnect()
+                    raise SimError("the EGL renderer plugin did not load (no EGL/OpenGL on this machine); "
+                                   "use renderer='tiny'")
+                return
+            _EGL_LIVE[0] += 1
         self.renderer_name = "egl"
         self._renderer_flag = pybullet.ER_BULLET_HARDWARE_OPENGL
+
+    def _disconnect(self) -> None:
+        try:
+            self.client.disconnect()
+        except pybullet.error:
+            pass
+        if self.renderer_name == "egl":
+            with _EGL_LOCK:
+                _EGL_LIVE[0] -= 1
+            self.renderer_name = "closed"
 
     def close(self) -> None:
         with self.lock:
             if self._closed:
                 return
             self._closed = True
-            try:
-                self.client.disconnect()
-            except pybullet.error:
-                pass
+            self._disconnect()
             self._tmp.cleanup()
 
     def __enter__(self) -> Workcell:
@@ -195,7 +227,10 @@ class Workcell:
         self.table_uid = c.createMultiBody(0, col, vis, [0.0, 0.0, -th / 2])
         c.changeDynamics(self.table_uid, -1, lateralFriction=0.6)
         self.floor_uid = c.loadURDF("plane.urdf", [0, 0, -0.75])
-        self.robot = Panda(c, np.array(self.cfg.robot_base), self.cfg.panda)
+        urdf = "franka_panda/panda.urdf"
+        if self.cfg.robot_meshes == "collision":
+            urdf = low_poly_urdf(self._tmp.name)
+        self.robot = Panda(c, np.array(self.cfg.robot_base), self.cfg.panda, urdf=urdf)
 
     def _shape(self, spec: cat.ObjectSpec) -> tuple:
         """(mesh, collision parts, size, texture path, OBJ path) of an object, cached per name."""
@@ -283,7 +318,7 @@ class Workcell:
             if self.renderer_name == "egl" and self._resets_since_connect >= self.cfg.egl_reconnect_every:
                 # the EGL plugin keeps the graphics of removed bodies (~7 MB per scene):
                 # a fresh client frees them; the scene is rebuilt from scratch either way
-                self.client.disconnect()
+                self._disconnect()
                 self._connect()
             self._resets_since_connect += 1
             self._build_static()
@@ -382,13 +417,22 @@ class Workcell:
         return np.asarray(cam.T_world_camera, float)
 
     # --- rendering ------------------------------------------------------------------------
-    def _scene_key(self, cam: CameraConfig, T: np.ndarray) -> bytes:
-        parts = [T.tobytes(), repr((cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, cam.near, cam.far)).encode()]
+    def _scene_key(self, cam: CameraConfig, T: np.ndarray) -> tuple[bytes, np.ndarray]:
+        """(camera key, state vector of every body pose and joint) for reusing renders."""
+        cam_key = T.tobytes() + repr((cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, cam.near, cam.far)).encode()
+        parts = []
         for b in self.bodies.values():
             pos, orn = self.client.getBasePositionAndOrientation(b.uid)
-            parts.append(np.round(np.array(pos + orn), 6).tobytes())
-        parts.append(np.round(self._robot().joint_positions(), 6).tobytes())
-        return b"".join(parts)
+            parts.append(pos + orn)
+        state = np.concatenate([np.ravel(parts), self._robot().joint_positions()])
+        return cam_key, state
+
+    def _cache_hit(self, key: tuple[bytes, np.ndarray]) -> bool:
+        if self._render_cache is None:
+            return False
+        (cam_key, state), _ = self._render_cache
+        return (cam_key == key[0] and state.shape == key[1].shape
+                and float(np.max(np.abs(state - key[1]), initial=0.0)) < self.cfg.static_tolerance)
 
     def render_raw(self, camera: CameraConfig | None = None, segmentation: bool = True
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
@@ -400,19 +444,27 @@ class Workcell:
             cam.validate()
             T = self.camera_pose(cam)
             key = self._scene_key(cam, T) if self.cfg.reuse_static_renders else None
-            if key is not None and self._render_cache is not None and self._render_cache[0] == key:
+            if key is not None and self._cache_hit(key):
                 cached = self._render_cache[1]
                 if cached[2] is not None or not segmentation:
                     return cached
             flags = 0 if segmentation else pybullet.ER_NO_SEGMENTATION_MASK
-            out = self.client.getCameraImage(cam.width, cam.height, view_gl(T), cam.projection_gl(),
+            rcam = cam
+            if cam.render_scale < 1.0:
+                rcam = cam.resized(max(8, round(cam.width * cam.render_scale)), max(8, round(cam.height * cam.render_scale)))
+            out = self.client.getCameraImage(rcam.width, rcam.height, view_gl(T), rcam.projection_gl(),
                                              renderer=self._renderer_flag, shadow=0, flags=flags,
                                              lightDirection=[0.4, 0.2, 1.0])
-            H, W = cam.height, cam.width
+            H, W = rcam.height, rcam.width
             rgb = np.asarray(out[2], dtype=np.uint8).reshape(H, W, 4)[:, :, :3].copy()
             zbuf = np.asarray(out[3], dtype=np.float32).reshape(H, W)
             seg = np.asarray(out[4], dtype=np.int32).reshape(H, W) if segmentation else None
-            depth = cam.depth_from_buffer(zbuf)
+            depth = rcam.depth_from_buffer(zbuf)
+            if rcam is not cam:  # nearest-neighbour upsampling to the published size
+                iv = np.minimum(((np.arange(cam.height) + 0.5) * H / cam.height).astype(int), H - 1)
+                iu = np.minimum(((np.arange(cam.width) + 0.5) * W / cam.width).astype(int), W - 1)
+                rgb, depth = rgb[iv][:, iu], depth[iv][:, iu]
+                seg = seg[iv][:, iu] if seg is not None else None
             res = (rgb, depth, seg, T)
             if key is not None:
                 self._render_cache = (key, res)
