@@ -55,6 +55,9 @@ def _from_meta(root: Path, split: str) -> dict[str, Any]:
     made = sum(r["generated"] for r in runs)
     wall = sum(r["wall_s"] for r in runs)
     per = wall / made
+    cpu_runs = [r for r in runs if "cpu_s" in r]
+    cpu_per = sum(r["cpu_s"] for r in cpu_runs) / sum(r["generated"] for r in cpu_runs) if cpu_runs else None
+    loads = [r["load_avg_end"][1] for r in runs if "load_avg_end" in r]
     return {
         "kind": meta["kind"],
         "source": f"{root}/meta.json ({split})",
@@ -64,6 +67,9 @@ def _from_meta(root: Path, split: str) -> dict[str, Any]:
         "s_per_scene_wall": round(per, 4),
         "projected_2000_s": round(per * TARGET_SCENES, 1),
         "complete": entry.get("complete", False),
+        "cpu_s_per_scene": round(cpu_per, 4) if cpu_per else None,
+        "projected_2000_s_two_free_cores": round(cpu_per * TARGET_SCENES / 2, 1) if cpu_per else None,
+        "load_avg_5min_at_end": loads,
         "mb_per_scene": round(entry["bytes"] / max(1, entry["count"]) / 1e6, 3),
         "generator": meta["generator"],
     }
@@ -78,7 +84,12 @@ def _measure(kind: str, n: int, workers: int) -> dict[str, Any]:
         wall = time.perf_counter() - t0
         meta = read_meta(Path(d))
     per = wall / n
+    run_ = entry["runs"][-1]
+    cpu_per = run_.get("cpu_s", 0.0) / n
     return {
+        "cpu_s_per_scene": round(cpu_per, 4),
+        "projected_2000_s_two_free_cores": round(cpu_per * TARGET_SCENES / 2, 1),
+        "load_avg_5min_at_end": [run_.get("load_avg_end", [0.0, 0.0, 0.0])[1]],
         "kind": kind,
         "source": f"--measure {n} (now, incl. worker start-up)",
         "scenes_timed": n,
@@ -97,8 +108,9 @@ def run(args: argparse.Namespace) -> int:
     if args.measure:
         rows = [_measure(k, args.measure, args.workers) for k in args.kinds]
     else:
-        for src in args.sources or [Path("data/tabletop"), Path("data/pushing")]:
-            rows.append(_from_meta(src, args.split))
+        for src in args.sources or ["data/tabletop", "data/pushing"]:
+            path, _, split = str(src).partition(":")
+            rows.append(_from_meta(Path(path), split or args.split))
     try:
         load = os.getloadavg()
     except OSError:
@@ -121,13 +133,18 @@ def run(args: argparse.Namespace) -> int:
         f"Bar: {doc['bar']}. Host {doc['host']} ({doc['cpus']} CPUs, shared with other jobs; load average "
         f"{doc['load_avg_at_report']} when this report was written). Command: `{doc['command']}`.",
         "",
-        "| kind | scenes timed | workers | wall (s) | s/scene (wall) | 2,000 scenes (min) | under 30 min | MB/scene | source |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| kind | scenes timed | workers | wall (s) | s/scene (wall) | 2,000 scenes, wall (min) | under 30 min | "
+        "CPU s/scene | 2,000 scenes on 2 free cores (min) | load avg (5 min) | MB/scene | source |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in doc["results"]:
+        cpu = r.get("cpu_s_per_scene")
+        free = r.get("projected_2000_s_two_free_cores")
+        loads = ", ".join(f"{x:.1f}" for x in r.get("load_avg_5min_at_end") or []) or "-"
         lines.append(
             f"| {r['kind']} | {r['scenes_timed']} | {','.join(map(str, r['workers']))} | {r['wall_s']:.0f} | "
             f"{r['s_per_scene_wall']:.3f} | {r['projected_2000_s'] / 60:.1f} | {'yes' if r['under_bar'] else 'NO'} | "
+            f"{cpu if cpu is not None else '-'} | {f'{free / 60:.1f}' if free is not None else '-'} | {loads} | "
             f"{r['mb_per_scene']:.2f} | {r['source']} |"
         )
     lines += [

@@ -76,12 +76,13 @@ def _close_worker() -> None:
         wc.__exit__(None, None, None)
 
 
-def _work(job: tuple[int, str, str]) -> tuple[int, float, int]:
+def _work(job: tuple[int, str, str]) -> tuple[int, float, int, float]:
+    """(seed, wall seconds, bytes, CPU seconds of this process incl. its render threads)."""
     seed, path, object_set = job
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     arrays = KINDS[_STATE["kind"]].make(_STATE["wc"], seed, _STATE["cfg"], object_set)
     size = write_npz_atomic(Path(path), arrays)
-    return seed, time.perf_counter() - t0, size
+    return seed, time.perf_counter() - t0, size, time.process_time() - c0
 
 
 # --- driver ----------------------------------------------------------------------------------
@@ -158,6 +159,7 @@ def generate(req: GenerateRequest) -> dict[str, Any]:
     t0 = time.perf_counter()
     per_item: list[float] = []
     total_bytes = 0
+    cpu_s = 0.0
     bar = tqdm(
         total=len(seeds),
         initial=len(seeds) - len(todo),
@@ -171,8 +173,9 @@ def generate(req: GenerateRequest) -> dict[str, Any]:
                 _init_worker(req.kind, cfg)
             try:
                 for job in jobs:
-                    _, dt, size = _work(job)
+                    _, dt, size, cpu = _work(job)
                     per_item.append(dt)
+                    cpu_s += cpu
                     total_bytes += size
                     bar.update(1)
             finally:
@@ -184,8 +187,9 @@ def generate(req: GenerateRequest) -> dict[str, Any]:
             with ctx.Pool(
                 req.workers, initializer=_init_worker, initargs=(req.kind, cfg), maxtasksperchild=RECYCLE_TASKS
             ) as pool:
-                for _, dt, size in pool.imap_unordered(_work, jobs, chunksize=4):
+                for _, dt, size, cpu in pool.imap_unordered(_work, jobs, chunksize=4):
                     per_item.append(dt)
+                    cpu_s += cpu
                     total_bytes += size
                     bar.update(1)
     finally:
@@ -209,6 +213,8 @@ def generate(req: GenerateRequest) -> dict[str, Any]:
                 "wall_s": round(wall, 2),
                 "workers": req.workers,
                 "mean_item_s": round(sum(per_item) / len(per_item), 4),
+                "cpu_s": round(cpu_s, 2),
+                "load_avg_end": [round(x, 2) for x in os.getloadavg()],
                 "bytes": total_bytes,
                 "host": platform.node(),
                 "cpus": os.cpu_count(),
