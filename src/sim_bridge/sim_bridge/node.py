@@ -33,7 +33,7 @@ from sim_bridge.core.camera import R_LINK_OPTICAL
 from sim_bridge.core.workcell import SimFrame
 from sim_bridge.runner import PARAMETER_HELP, BridgeConfig, SimRunner
 from workcell import constants as C
-from workcell.errors import WorkcellError
+from workcell.errors import ConfigError, WorkcellError
 from workcell.geometry import yaw_of_quaternion
 from workcell.records import Pose
 from workcell.ros.conversions import (
@@ -52,8 +52,20 @@ from workcell.ros.qos import latched_qos, reliable_qos, sensor_qos
 
 def declare_config(node: Node) -> BridgeConfig:
     """One read-only, described ROS parameter per BridgeConfig field; validated."""
+    from rclpy.exceptions import ParameterException
+
     defaults = BridgeConfig()
     values = {}
+    try:
+        _declare_all(node, defaults, values)
+    except (ParameterException, TypeError, ValueError) as exc:
+        raise ConfigError(f"bad parameter: {exc}") from exc
+    cfg = BridgeConfig(**values)
+    cfg.validate()
+    return cfg
+
+
+def _declare_all(node: Node, defaults: BridgeConfig, values: dict) -> None:
     for f in fields(BridgeConfig):
         default = getattr(defaults, f.name)
         if isinstance(default, list) and not default:
@@ -61,12 +73,15 @@ def declare_config(node: Node) -> BridgeConfig:
                                        type=ParameterType.PARAMETER_STRING_ARRAY)
             values[f.name] = list(node.declare_parameter(f.name, Parameter.Type.STRING_ARRAY, desc).value or [])
             continue
-        desc = ParameterDescriptor(description=PARAMETER_HELP[f.name], read_only=True)
+        # floats also accept integers (rate_hz:=15)
+        desc = ParameterDescriptor(description=PARAMETER_HELP[f.name], read_only=True,
+                                   dynamic_typing=isinstance(default, float))
         v = node.declare_parameter(f.name, default, desc).value
+        if isinstance(default, float):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f"parameter {f.name} must be a number, got {v!r}")
+            v = float(v)
         values[f.name] = list(v) if isinstance(default, list) else v
-    cfg = BridgeConfig(**values)
-    cfg.validate()
-    return cfg
 
 
 class SimBridgeNode(Node):
@@ -256,9 +271,26 @@ class _Executor:
         self.ex.spin()
 
 
+def usage() -> str:
+    defaults = BridgeConfig()
+    lines = ["usage: sim_bridge [--ros-args -p NAME:=VALUE ... | --params-file ros_ws/config/sim_bridge.yaml]", "",
+             (__doc__ or "").strip(), "", "parameters (read-only, validated at start):"]
+    for f in fields(BridgeConfig):
+        lines.append(f"  {f.name} (default {getattr(defaults, f.name)!r}): {PARAMETER_HELP[f.name]}")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``sim_bridge`` console script."""
+    import sys
+
     from workcell.ros.runner import spin_node
+
+    args = sys.argv[1:] if argv is None else argv[1:]
+    own = args[: args.index("--ros-args")] if "--ros-args" in args else args
+    if "-h" in own or "--help" in own:
+        print(usage())
+        return 0
 
     return spin_node(SimBridgeNode, argv, executor=_Executor())
 
