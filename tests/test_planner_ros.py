@@ -30,14 +30,15 @@ def test_two_object_episode_through_ros(tmp_path):
 
     task = get_task("two_objects")
     seed = task.episode_seed(0)
-    goal_seed, start_seed = task.layout_seeds(seed)
     args = {"perception": "geometric", "record": "false", "real_time_factor": "0.0", "rate_hz": "5.0"}
     with LaunchSession(REPO / "ros_ws/launch/demo.launch.yaml", args) as session:
         owns_rclpy = init_ros()
         try:
             with StackClient("test_planner_client") as client:
                 client.wait_ready(300, alive=session.running)
-                goal_layout = client.reset_scene(goal_seed, list(task.objects))
+                from rearrange_planner.demo import choose_layouts
+
+                goal_seed, start_seed, goal_layout = choose_layouts(client, task, seed)  # ends in the goal layout
                 goal_xy = {n: np.array([p.position.x, p.position.y]) for n, p in zip(goal_layout.object_ids,
                                                                                       goal_layout.poses)}
                 # bad input: a goal from image files that do not exist -> refused, with the file named

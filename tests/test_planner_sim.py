@@ -3,10 +3,11 @@ with the scripted oracle and one with the geometric perception pipeline, scored 
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from rearrange_planner.config import PlannerConfig
-from rearrange_planner.tasks import TASK_SEED_BLOCK, TASKS, TEST_SEED_BASE, get_task, task_for_objects
+from rearrange_planner.tasks import LAYOUT_ATTEMPTS, MAX_EPISODES, TASKS, TEST_SEED_BASE, get_task, task_for_objects
 from workcell.errors import ConfigError
 
 pytest.importorskip("pybullet")
@@ -16,9 +17,11 @@ def test_task_registry_seeds_are_held_out_and_disjoint():
     seen: set[int] = set()
     for task in TASKS.values():
         seeds = set()
-        for i in (0, 1, TASK_SEED_BLOCK // 2 - 1):
-            goal_seed, start_seed = task.layout_seeds(task.episode_seed(i))
-            seeds |= {goal_seed, start_seed}
+        for i in (0, 1, MAX_EPISODES - 1):
+            for attempt in (0, 1, LAYOUT_ATTEMPTS - 1):
+                goal_seed, start_seed = task.layout_seeds(task.episode_seed(i), attempt)
+                assert goal_seed not in seeds and start_seed not in seeds
+                seeds |= {goal_seed, start_seed}
         assert all(TEST_SEED_BASE <= s < 3_000_000 for s in seeds)  # the test split, never training seeds
         assert not seeds & seen
         seen |= seeds
@@ -27,6 +30,19 @@ def test_task_registry_seeds_are_held_out_and_disjoint():
         task_for_objects(7)
     with pytest.raises(ConfigError):
         get_task("five_objects")
+
+
+def test_ungraspable_layouts_are_detected():
+    from rearrange_planner.tasks import layout_graspable
+    from workcell.geometry import quaternion_from_yaw
+    from workcell.records import ObjectState, Pose
+
+    def st(name, x, y, size=(0.035, 0.11, 0.089)):
+        return ObjectState(name, name, Pose(np.array([x, y, size[2] / 2]), quaternion_from_yaw(0.0)), np.array(size), 1)
+
+    # two narrow boxes side by side along x (the fingers close along x): the hand cannot get in
+    assert not layout_graspable([st("a", 0.0, 0.0), st("b", 0.12, 0.0)])
+    assert layout_graspable([st("a", 0.0, 0.0), st("b", 0.0, 0.2)])
 
 
 @pytest.fixture(scope="module")

@@ -76,11 +76,34 @@ def _yaw_error_deg(name: str, goal_q: np.ndarray, final_q: np.ndarray) -> float:
     return abs(math.degrees((d + math.pi / 2) % math.pi - math.pi / 2))  # modulo the box's half turn
 
 
+def _states(res) -> list:  # noqa: ANN001 (ResetScene.Response) -> list[ObjectState]
+    from sim_bridge.core.catalogue import lookup
+    from workcell.records import ObjectState
+    from workcell.ros.conversions import msg_to_pose
+
+    return [ObjectState(n, c, msg_to_pose(p), np.array([s.x, s.y, s.z]), k + 1, lookup(n).symmetry)
+            for k, (n, c, p, s) in enumerate(zip(res.object_ids, res.class_ids, res.poses, res.sizes))]
+
+
+def choose_layouts(client, task, seed: int):  # noqa: ANN001, ANN201
+    """As rearrange_planner.sim.choose_layouts, over ROS: the first graspable (goal, start) pair.
+    Leaves the simulator in the goal layout; returns (goal seed, start seed, goal ResetScene response)."""
+    from rearrange_planner.tasks import LAYOUT_ATTEMPTS, layout_graspable
+
+    for attempt in range(LAYOUT_ATTEMPTS):
+        goal_seed, start_seed = task.layout_seeds(seed, attempt)
+        if not layout_graspable(_states(client.reset_scene(start_seed, list(task.objects)))):
+            continue
+        goal = client.reset_scene(goal_seed, list(task.objects))
+        if layout_graspable(_states(goal)):
+            return goal_seed, start_seed, goal
+    raise WorkcellError(f"no graspable layout pair for episode seed {seed}")
+
+
 def run(args: argparse.Namespace) -> int:
     ckpt = check_perception(args)
     task = task_for_objects(args.objects)
     seed = task.episode_seed(args.episode)
-    goal_seed, start_seed = task.layout_seeds(seed)
     stamp = time.strftime("%Y%m%d_%H%M%S", time.gmtime())
     out = Path(args.out) if args.out else REPO / "runs" / f"demo_{stamp}"
     out.mkdir(parents=True, exist_ok=True)
@@ -120,8 +143,9 @@ def run(args: argparse.Namespace) -> int:
                     raise WorkcellError(f"{exc}\n{tail}") from None
                 say(f"      ready after {time.monotonic() - t0:.0f} s "
                     f"(nodes: {', '.join(session.child_pids()) or 'see log'})")
-                say(f"\n[2/6] building the goal scene (layout seed {goal_seed}) ...")
-                goal_layout = client.reset_scene(goal_seed, list(task.objects))
+                say("\n[2/6] building the goal scene ...")
+                goal_seed, start_seed, goal_layout = choose_layouts(client, task, seed)
+                say(f"      layout seeds: goal {goal_seed}, start {start_seed}")
                 goal_gt = {n: p for n, p in zip(goal_layout.object_ids, goal_layout.poses)}
                 for n, p in goal_gt.items():
                     say(f"      {n:<18} at x {p.position.x:+.3f}  y {p.position.y:+.3f} m")

@@ -29,7 +29,7 @@ from rearrange_planner.records import (
     StepRecord,
     wrap_angle,
 )
-from rearrange_planner.tasks import TaskSpec
+from rearrange_planner.tasks import LAYOUT_ATTEMPTS, TaskSpec, layout_graspable
 from workcell.errors import SimError
 from workcell.geometry import yaw_of_quaternion
 from workcell.metrics.rearrangement import TableExtent, rearrangement_errors
@@ -91,20 +91,29 @@ class SimRobot:
 
     wc: object
     home_after: bool = True
-    home_steps: int = 480
+    home_steps: int = 360
+    home_lift_z: float = 0.40
     log: list[dict] = field(default_factory=list)
 
     def go_home(self) -> None:
-        """Drive the arm back to its home pose (out of the camera's view) by joint targets + physics."""
+        """Bring the arm back to its home pose, out of the camera's view: straight up to
+        ``home_lift_z`` (Cartesian, IK), then joint-interpolated to HOME, slowly, by joint
+        targets and physics (a direct joint jump would sweep the arm through the objects)."""
         from sim_bridge.core.robot import HOME
 
-        with self.wc.lock:  # type: ignore[attr-defined]
-            self.wc.robot.set_gripper(0.08)  # type: ignore[attr-defined]
-            self.wc.robot.set_arm(HOME)  # type: ignore[attr-defined]
-            for _ in range(self.home_steps // 48):
-                self.wc.step(48)  # type: ignore[attr-defined]
-                if float(np.abs(self.wc.robot.arm_q() - HOME).max()) < 0.02:  # type: ignore[attr-defined]
-                    break
+        wc, robot = self.wc, self.wc.robot  # type: ignore[attr-defined]
+        with wc.lock:  # type: ignore[attr-defined]
+            p, q = robot.link_pose()
+            if p[2] < self.home_lift_z:
+                for z in np.linspace(p[2], self.home_lift_z, 12)[1:]:
+                    robot.set_arm(robot.ik([p[0], p[1], z], q, rest=robot.arm_q()))
+                    wc.step(8)  # type: ignore[attr-defined]
+            q0 = robot.arm_q()
+            n = max(self.home_steps // 8, 1)
+            for k in range(1, n + 1):
+                robot.set_arm(q0 + (HOME - q0) * (k / n))
+                wc.step(8)  # type: ignore[attr-defined]
+            wc.step(60)  # type: ignore[attr-defined]
 
     def __call__(self, request: PickPlaceRequest) -> PickPlaceOutcome:
         names = {s.name for s in self.wc.objects()}  # type: ignore[attr-defined]
@@ -198,6 +207,16 @@ def table_extent(wc) -> TableExtent:  # noqa: ANN001
 PerceptionFactory = Callable[[object, TaskSpec, SimCamera], object]
 
 
+def choose_layouts(wc, task: TaskSpec, seed: int, config: PlannerConfig) -> tuple[int, int]:  # noqa: ANN001
+    """The first (goal, start) layout seed pair of the episode whose layouts are both graspable."""
+    for attempt in range(LAYOUT_ATTEMPTS):
+        goal_seed, start_seed = task.layout_seeds(seed, attempt)
+        if layout_graspable(wc.reset(seed=start_seed, names=list(task.objects)), config) and \
+                layout_graspable(wc.reset(seed=goal_seed, names=list(task.objects)), config):
+            return goal_seed, start_seed
+    raise SimError(f"no graspable layout pair for episode seed {seed} in {LAYOUT_ATTEMPTS} attempts")
+
+
 def run_episode(
     wc, task: TaskSpec, seed: int, perception: str, config: PlannerConfig, pipeline: object | None = None,  # noqa: ANN001
     on_step: Callable[[StepRecord], None] | None = None, keep_shots: bool = False,
@@ -206,7 +225,7 @@ def run_episode(
     (same objects elsewhere), rearrange with the given perception ("oracle" or a pipeline), score by ground truth.
     """
     t0 = time.perf_counter()
-    goal_seed, start_seed = task.layout_seeds(seed)
+    goal_seed, start_seed = choose_layouts(wc, task, seed, config)
     camera = SimCamera(wc)
     if perception == "oracle":
         percept = oracle_perception(wc, task, camera if keep_shots else None)

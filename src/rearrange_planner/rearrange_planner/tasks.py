@@ -14,11 +14,20 @@ tests and the benchmark.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
 
 from workcell.errors import ConfigError
+from workcell.records import ObjectState
+
+if TYPE_CHECKING:
+    from rearrange_planner.config import PlannerConfig
 
 TEST_SEED_BASE = 2_000_000  # docs/ARCHITECTURE.md: test split seeds [2e6, 3e6)
 TASK_SEED_BLOCK = 10_000  # each task's layout seeds: TEST_SEED_BASE + task.seed_offset + [0, 10000)
+MAX_EPISODES = 500  # episode indices [0, 500): seeds offset + 2 i (goal) and + 1 (start)
+LAYOUT_ATTEMPTS = TASK_SEED_BLOCK // (2 * MAX_EPISODES)  # replacement layouts per episode (10)
 
 
 @dataclass(frozen=True)
@@ -41,14 +50,17 @@ class TaskSpec:
 
     def episode_seed(self, index: int) -> int:
         """Seed of the index-th evaluation episode (held-out: in the test range, unique per task)."""
-        if not 0 <= index < TASK_SEED_BLOCK // 2:
-            raise ConfigError(f"episode index must be in [0, {TASK_SEED_BLOCK // 2}), got {index}")
+        if not 0 <= index < MAX_EPISODES:
+            raise ConfigError(f"episode index must be in [0, {MAX_EPISODES}), got {index}")
         return TEST_SEED_BASE + self.seed_offset + 2 * index
 
     @staticmethod
-    def layout_seeds(seed: int) -> tuple[int, int]:
-        """(goal layout seed, start layout seed) of an episode seed: seed and seed + 1, both in the task's block."""
-        return seed, seed + 1
+    def layout_seeds(seed: int, attempt: int = 0) -> tuple[int, int]:
+        """(goal layout seed, start layout seed) of an episode seed; ``attempt`` k > 0 gives the
+        k-th replacement pair (when a layout is not graspable), still in the task's seed block."""
+        if not 0 <= attempt < LAYOUT_ATTEMPTS:
+            raise ConfigError(f"layout attempt must be in [0, {LAYOUT_ATTEMPTS}), got {attempt}")
+        return seed + 2 * MAX_EPISODES * attempt, seed + 2 * MAX_EPISODES * attempt + 1
 
 
 # Objects low enough (<= 0.10 m) to be carried over the others by the top-down pick-and-place
@@ -64,6 +76,20 @@ TASKS: dict[str, TaskSpec] = {
                  "four objects (three boxes and a can)"),
     ]
 }
+
+
+def layout_graspable(states: list[ObjectState], config: PlannerConfig | None = None) -> bool:
+    """Whether the open gripper can reach every object of a layout from above (no neighbour in the
+    hand's way). The simulator spaces objects by their footprints only, so a few layouts put two
+    objects so close that neither can be picked (a deadlock no pick-and-place policy can break);
+    such layouts are replaced by the next seed pair, as a scenario generator would."""
+    from rearrange_planner.config import PlannerConfig
+    from rearrange_planner.policy import pick_blockers
+    from rearrange_planner.records import SceneObject
+
+    cfg = config or PlannerConfig()
+    objs = [SceneObject.from_state(s, np.zeros(1, np.float32)) for s in states]
+    return all(not pick_blockers(i, objs, cfg) for i in range(len(objs)))
 
 
 def task_for_objects(n: int) -> TaskSpec:
