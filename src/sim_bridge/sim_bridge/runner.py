@@ -4,7 +4,9 @@ camera rate, scene resets and pick-and-place run between physics steps.
 One thread owns the Workcell. Requests from other threads (ROS service and action
 callbacks) are queued as jobs and run in that thread; a pick-and-place job keeps the
 camera and joint states publishing while the arm moves, because the motion calls
-``tick()`` after every physics step.
+``tick()`` after every physics step. A second thread finishes each captured frame (noise
+model, masks) and hands it to ``on_frame`` while the sim thread goes on with physics and
+the next render (pybullet releases the GIL while it renders).
 
 ```python
 runner = SimRunner(BridgeConfig(), on_frame=print)
@@ -26,7 +28,7 @@ import numpy as np
 from sim_bridge.core import CameraConfig, NoiseConfig, SimConfig, Workcell
 from sim_bridge.core.camera import RESOLUTIONS, parse_resolution
 from sim_bridge.core.catalogue import OBJECT_SETS, lookup
-from sim_bridge.core.workcell import RENDERERS, SimFrame
+from sim_bridge.core.workcell import RENDERERS, SimFrame, finish_render
 from workcell.errors import ConfigError, SimError
 
 
@@ -141,8 +143,9 @@ PARAMETER_HELP: dict[str, str] = {
 class SimRunner:
     """Owns the Workcell in one thread; see the module docstring.
 
-    on_frame(shot, wall_ns): a rendered frame. on_joints(names, q, dq, effort, wall_ns):
-    joint states. Both run in the sim thread and must not block for long.
+    on_frame(shot, wall_ns): a rendered frame (finisher thread; wall_ns = capture time).
+    on_joints(names, q, dq, effort, wall_ns): joint states (sim thread). Neither may block
+    for long.
     """
 
     def __init__(self, cfg: BridgeConfig, on_frame: Callable[[SimFrame, int], None] | None = None,
@@ -168,11 +171,16 @@ class SimRunner:
         self._next_frame = 0.0
         self._next_joint = 0.0
         self.busy = ""
+        self._captures = 0
+        self._post: queue.Queue = queue.Queue(maxsize=1)
+        self._finisher: threading.Thread | None = None
 
     # --- thread -------------------------------------------------------------------------------
     def start(self, timeout: float = 120.0) -> None:
         """Start the sim thread, build the workcell and the first scene in it; raises what
         that raised (e.g. SimError for an impossible scene)."""
+        self._finisher = threading.Thread(target=self._finish_loop, name="sim-finish", daemon=True)
+        self._finisher.start()
         self._thread = threading.Thread(target=self._run, name="sim", daemon=True)
         self._thread.start()
         if not self._ready.wait(timeout):
@@ -184,6 +192,27 @@ class SimRunner:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=10.0)
+        if self._finisher is not None:
+            self._finisher.join(timeout=5.0)
+
+    def _finish_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                cap, stamp = self._post.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            try:
+                shot = finish_render(cap)
+                if self.on_frame is not None:
+                    self.on_frame(shot, stamp)
+            except Exception as exc:  # noqa: BLE001 - reported on /diagnostics, the loop keeps going
+                self.error = f"{type(exc).__name__}: {exc}"
+                continue
+            self.frames += 1
+            self.frame_times.append(time.monotonic())
+            if len(self.frame_times) > 300:
+                del self.frame_times[:100]
+                del self.render_s[: max(0, len(self.render_s) - 200)]
 
     def _run(self) -> None:
         cfg = self.cfg
@@ -254,17 +283,19 @@ class SimRunner:
             if self._next_frame < t:  # fell behind by more than a period: skip, do not burst
                 self._next_frame = t + period
             t0 = time.perf_counter()
-            seg = self.cfg.publish_ground_truth and self.frames % self.cfg.ground_truth_every == 0
-            shot = self.wc.render(noise=self.cfg.noise, segmentation=seg)
+            seg = self.cfg.publish_ground_truth and self._captures % self.cfg.ground_truth_every == 0
+            cap = self.wc.capture(noise=self.cfg.noise, segmentation=seg)
             stamp = self.clock_ns()
+            self._captures += 1
             self.render_s.append(time.perf_counter() - t0)
-            if self.on_frame is not None:
-                self.on_frame(shot, stamp)
-            self.frames += 1
-            self.frame_times.append(time.monotonic())
-            if len(self.frame_times) > 300:
-                del self.frame_times[:100]
-                del self.render_s[:100]
+            # noise, masks and publishing run in the finisher thread while physics and the next
+            # render go on (pybullet releases the GIL while it renders); at most one frame waits
+            while not self._stop.is_set():
+                try:
+                    self._post.put((cap, stamp), timeout=0.1)
+                    break
+                except queue.Full:
+                    continue
         rtf = self.cfg.real_time_factor
         if rtf > 0:
             target = self._pace_wall0 + (self.wc.sim_time - self._pace_sim0) / rtf

@@ -120,6 +120,49 @@ class SimFrame:
 
 
 @dataclass
+class Capture:
+    """What ``Workcell.capture`` took from pybullet; ``finish_render`` turns it into a SimFrame."""
+
+    camera: CameraConfig
+    rgb: np.ndarray
+    depth: np.ndarray
+    seg: np.ndarray | None
+    T_world_camera: np.ndarray
+    noise_seed: list[int] | None
+    noise: NoiseConfig
+    mask_ids: dict[int, int]
+    robot_uid: int
+    objects: list[ObjectState]
+    joint_positions: np.ndarray
+    sim_time: float
+
+
+def finish_render(cap: Capture) -> SimFrame:
+    """Noise model and masks for a capture (numpy only: thread-safe, deterministic)."""
+    cam = cap.camera
+    model = cam.model_record()
+    clean = clean_depth(cap.depth, cam.depth_min, cam.depth_max)
+    if cap.noise_seed is not None:
+        rng = np.random.default_rng(cap.noise_seed)
+        depth_out = apply_depth_noise(cap.depth, model.K, cap.noise, rng, cam.depth_min, cam.depth_max)
+        rgb_out = apply_color_noise(cap.rgb, cap.noise, rng)
+    else:
+        depth_out, rgb_out = clean, cap.rgb
+    seg = cap.seg
+    if seg is not None:
+        lut = np.zeros(max(list(cap.mask_ids) + [cap.robot_uid]) + 2, np.uint16)
+        for uid, mid in cap.mask_ids.items():
+            lut[uid + 1] = mid
+        mask = lut[np.clip(seg + 1, 0, len(lut) - 1)]
+        robot_mask = seg == cap.robot_uid
+    else:
+        mask = np.zeros(cap.depth.shape, np.uint16)
+        robot_mask = np.zeros(cap.depth.shape, bool)
+    frame = RGBDFrame(rgb_out, depth_out, model, cap.T_world_camera, int(round(cap.sim_time * 1e9)))
+    return SimFrame(frame, clean, mask, robot_mask, cap.objects, cap.joint_positions, cap.sim_time, seg is not None)
+
+
+@dataclass
 class _Body:
     uid: int
     spec: cat.ObjectSpec
@@ -476,32 +519,23 @@ class Workcell:
         Noise is drawn from a generator seeded by (SimConfig.seed, scene seed, index of
         this render since reset), so the same calls give bit-identical images.
         ``segmentation=False`` skips the mask pass: instance_mask and robot_mask are then
-        all zero / False (SimFrame.has_masks False)."""
+        all zero / False (SimFrame.has_masks False). Same as
+        ``finish_render(capture(...))``."""
+        return finish_render(self.capture(camera, noise, segmentation))
+
+    def capture(self, camera: CameraConfig | None = None, noise: bool = True, segmentation: bool = True) -> Capture:
+        """The pybullet half of ``render``: images without noise and the ground truth now.
+        ``finish_render(capture)`` (pure numpy, any thread) makes the SimFrame, so a caller
+        can render the next frame while the last one is finished (the node does)."""
         with self.lock:
             cam = camera or self.cfg.camera
             rgb, depth, seg, T = self.render_raw(cam, segmentation)
-            model = cam.model_record()
-            clean = clean_depth(depth, cam.depth_min, cam.depth_max)
-            if noise:
-                rng = np.random.default_rng([self.cfg.seed & 0x7FFFFFFF, self.scene_seed & 0x7FFFFFFFFFFFFFFF,
-                                             self._render_count])
-                depth_out = apply_depth_noise(depth, model.K, self.cfg.noise, rng, cam.depth_min, cam.depth_max)
-                rgb_out = apply_color_noise(rgb, self.cfg.noise, rng)
-            else:
-                depth_out, rgb_out = clean, rgb
+            seed = [self.cfg.seed & 0x7FFFFFFF, self.scene_seed & 0x7FFFFFFFFFFFFFFF, self._render_count]
             self._render_count += 1
-            mask = np.zeros(depth.shape, np.uint16)
-            if seg is not None:
-                lut = np.zeros(max([b.uid for b in self.bodies.values()] + [self._robot().uid]) + 2, np.uint16)
-                for b in self.bodies.values():
-                    lut[b.uid + 1] = b.mask_id
-                mask = lut[np.clip(seg + 1, 0, len(lut) - 1)]
-                robot_mask = seg == self._robot().uid
-            else:
-                robot_mask = np.zeros(depth.shape, bool)
-            frame = RGBDFrame(rgb_out, depth_out, model, T.copy(), int(round(self.sim_time * 1e9)))
-            return SimFrame(frame, clean, mask, robot_mask, self.objects(), self._robot().joint_positions(), self.sim_time,
-                            seg is not None)
+            robot_uid = self._robot().uid
+            uids = {b.uid: b.mask_id for b in self.bodies.values()}
+            return Capture(cam, rgb, depth, seg, T.copy(), seed if noise else None, self.cfg.noise, uids, robot_uid,
+                           self.objects(), self._robot().joint_positions(), self.sim_time)
 
     # --- robot ----------------------------------------------------------------------------
     def pick_place(self, name: str | None = None, place_xy=(0.0, 0.0), place_yaw: float = 0.0, *,
