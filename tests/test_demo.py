@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytestmark = pytest.mark.ros
@@ -41,6 +42,13 @@ def test_demo_runs_and_reports(tmp_path):
     frame = frame_from_bag(out / "bag")
     assert frame.rgb.shape == (480, 640, 3) and frame.T_world_camera is not None
     assert (frame.depth > 0).mean() > 0.5
+    # the bag alone reproduces the numbers the live run printed (ground truth at the goal frame and at the end)
+    from rearrange_planner.bag_score import score_bag
+
+    offline = {o["name"]: o for o in score_bag(out / "bag")["objects"]}
+    for o in res["objects"]:
+        assert abs(offline[o["name"]]["distance_m"] - o["distance_m"]) <= 0.002, (o, offline[o["name"]])
+        assert np.allclose(offline[o["name"]]["goal_xy"], o["goal_xy"], atol=0.002)
 
 
 def test_demo_refuses_a_missing_checkpoint(tmp_path):

@@ -221,7 +221,8 @@ def run(args: argparse.Namespace) -> int:
     mean = float(np.mean([r.distance_m for r in rows]))
     say(f"\nmean final distance to goal: {mean:.3f} m (thesis Table 4.4 metric; APEX {['0.04', '0.06', '0.09'][len(rows) - 2]} m "
         f"on the {len(rows)}-object task)")
-    say(f"bag    : {meta['bag']}")
+    say(f"bag    : {meta['bag']}" + ("" if args.no_record else
+        f"\n         (score it offline: python -m rearrange_planner.bag_score {bag}; inspect: workcell bag info {bag})"))
     say(f"report : {report}   (images: {out}/overview.png)")
     say(f"took {time.monotonic() - t0:.0f} s")
     return 0
