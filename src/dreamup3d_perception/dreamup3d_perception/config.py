@@ -72,7 +72,9 @@ class ObjectConfig:
     plane_channels: int = 8  # channels per plane
     dec_hidden: int = 48  # GRAF MLP width
     box_size_m: float = 0.28  # b of eq. 6.1: side of the cube in which an object GRAF lives
-    voxels: int = 8  # S: shape voxels per side (S^3 in the object cube)
+    voxels: int = 8  # S: shape voxels per side (S^3 in the object cube) in training
+    voxels_infer: int = 8  # ... and at inference (the same: the shape-GRAF is poor between its training voxels)
+    completion_max_dist_m: float = 0.04  # completion voxels farther than this from the observed points are dropped (0 = keep all)
     occupancy_threshold: float = 0.5  # phi_T of eq. 6.3
     bg_thickness_m: float = 0.008  # the background GRAF is a slab of this half-thickness around the plane
     so3_level_train: int = 1  # HEALPix SO(3) grid level in training (576 rotations)
@@ -154,6 +156,7 @@ class DreamUp3DConfig:
 # Fields that change the network's tensors: a checkpoint must agree on these with the preset it claims.
 ARCH_SECTIONS = ("backbone", "segmentation", "object")
 ARCH_EXEMPT = {("object", "shape_completion"), ("object", "drop_observed"), ("object", "so3_level_infer"),
+               ("object", "voxels_infer"), ("object", "occupancy_threshold"), ("object", "completion_max_dist_m"),
                ("object", "box_refine_steps"), ("segmentation", "min_points")}
 
 
@@ -169,7 +172,7 @@ def _gpu() -> DreamUp3DConfig:
         backbone=BackboneConfig(channels=(64, 128, 128, 256), stride=4, n_neighbors=24, out_dim=128),
         segmentation=SegmentationConfig(n_slots=6, embed_dim=8),
         object=ObjectConfig(feat_dim=64, z_dim=64, e_dim=64, z_bg_dim=32, enc_hidden=256, plane_res=32,
-                            plane_channels=32, dec_hidden=128, voxels=24, so3_level_train=2, so3_level_infer=3),
+                            plane_channels=32, dec_hidden=128, voxels=24, voxels_infer=24, so3_level_train=2, so3_level_infer=3),
         train=TrainConfig(batch_size=8, max_iters=100000, n_surface=4096, n_empty=2048, n_sparsity=1024,
                           bf16=False, threads=8, val_every_s=1800.0, ckpt_every_s=900.0, val_scenes=200),
     )
@@ -182,7 +185,7 @@ def _test() -> DreamUp3DConfig:
         backbone=BackboneConfig(channels=(16, 32), stride=4, n_neighbors=8, n_kernel_points=7, out_dim=32),
         segmentation=SegmentationConfig(n_slots=3, embed_dim=3, min_points=5),
         object=ObjectConfig(feat_dim=16, z_dim=8, e_dim=8, z_bg_dim=4, enc_hidden=32, plane_res=8, plane_channels=4,
-                            dec_hidden=16, voxels=6, so3_level_train=0, so3_level_infer=1, box_refine_steps=1),
+                            dec_hidden=16, voxels=6, voxels_infer=6, so3_level_train=0, so3_level_infer=1, box_refine_steps=1),
         train=TrainConfig(batch_size=2, lr=2e-3, max_iters=20, n_surface=128, n_empty=64, n_sparsity=32, bf16=False,
                           val_every_s=1e9, ckpt_every_s=1e9, val_scenes=2),
     )

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 import torch.nn.functional as F
+from scipy.spatial import cKDTree
 from torch import nn
 
 from dreamup3d_perception.config import DreamUp3DConfig
@@ -123,10 +124,17 @@ class DreamUp3D(nn.Module):
         extent = max(abs(v) for v in cfg.preprocess.workspace_max[:2] + cfg.preprocess.workspace_min[:2])
         self.extent = float(extent)
         self.bg_graf = PlaneGRAF(ob.z_bg_dim, ob.plane_res, ob.plane_channels, ob.dec_hidden, ob.bg_thickness_m, extent)
-        S = ob.voxels
+        self.register_buffer("voxel_grid", self.make_grid(ob.voxels))  # (S^3, 3) training voxels in [-1, 1]
+        self._infer_grid = self.make_grid(ob.voxels_infer)  # finer at inference (the shape-GRAF is continuous)
+
+    @staticmethod
+    def make_grid(S: int) -> torch.Tensor:
+        """(S^3, 3) voxel centres of the cube [-1, 1]^3."""
         g = (torch.arange(S, dtype=torch.float32) + 0.5) / S * 2.0 - 1.0
-        grid = torch.stack(torch.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)  # (S^3, 3) in [-1, 1]
-        self.register_buffer("voxel_grid", grid)
+        return torch.stack(torch.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+
+    def grid(self) -> torch.Tensor:
+        return self.voxel_grid if self.training else self._infer_grid
 
     # ------------------------------------------------------------------ pieces
     def _autocast(self):  # noqa: ANN202
@@ -198,7 +206,7 @@ class DreamUp3D(nn.Module):
         comp_ok = None
         if shape_logits is not None:
             half = ob.box_size_m / 2.0
-            vox = seed_pos[:, :, None] + self.voxel_grid.cpu().numpy()[None, None] * half  # (B, S, V, 3)
+            vox = seed_pos[:, :, None] + self.grid().cpu().numpy()[None, None] * half  # (B, S, V, 3)
             occ = occupancy(shape_logits).cpu().numpy() > ob.occupancy_threshold
             above = vox[..., 2] > 0.005
             free = free_space(torch.as_tensor(vox.reshape(B, -1, 3), dtype=torch.float32), self._first_view(batch.views))
@@ -215,6 +223,9 @@ class DreamUp3D(nn.Module):
                 cloud = obs
                 if comp_ok is not None:
                     comp = vox[b, s][comp_ok[b, s]]
+                    if len(comp) and ob.completion_max_dist_m > 0:  # completion grows the observed part, no islands
+                        dist, _ = cKDTree(obs).query(comp, k=1, distance_upper_bound=ob.completion_max_dist_m)
+                        comp = comp[np.isfinite(dist)]
                     n_comp[b, s] = len(comp)
                     cloud = np.concatenate([obs, comp], 0) if len(comp) else obs
                 ref = None if reference is None else reference[b, s]
@@ -234,7 +245,7 @@ class DreamUp3D(nn.Module):
         eye = torch.eye(3, device=w.device).expand(B, S, 3, 3)
         p0 = self._canon(batch.points, seed_pos, eye)  # (B, S, N, 3)
         e_mu, _ = self.encode(self.shape_enc, p0, batch, feat, w)
-        vox = self.voxel_grid[None, None].expand(B, S, -1, -1)  # canonical voxel centres (B, S, V, 3)
+        vox = self.grid()[None, None].expand(B, S, -1, -1)  # canonical voxel centres (B, S, V, 3)
         logits, _ = self.graf(self.shape_graf, e_mu, vox)
         return logits, seed_pos
 

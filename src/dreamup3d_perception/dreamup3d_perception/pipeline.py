@@ -211,8 +211,19 @@ class DreamUp3DPipeline:
 
 def _make(mode: str, checkpoint: str | Path | None = None, n_points: int | None = None, n_slots: int | None = None,
           drop_observed: float | None = None, reconstruct: bool = False, seed: int = 0, threads: int = 1,
-          **_: Any) -> DreamUp3DPipeline:
+          **options: Any) -> DreamUp3DPipeline:
+    """options: inference-time fields of ObjectConfig / SegmentationConfig (e.g. voxels_infer=8,
+    completion_max_dist_m=0.04, min_points=20); anything else is refused."""
+    from dreamup3d_perception.config import ARCH_EXEMPT
+    from workcell.errors import ConfigError
+
     overrides: dict[str, dict[str, Any]] = {"object": {"shape_completion": mode == "dreamup3d"}}
+    for k, v in options.items():
+        sec = next((sec for sec, name in ARCH_EXEMPT if name == k and name != "shape_completion"), None)
+        if sec is None:
+            allowed = sorted(name for _, name in ARCH_EXEMPT)
+            raise ConfigError(f"unknown {mode} option {k!r}; inference options: {', '.join(allowed)}")
+        overrides.setdefault(sec, {})[k] = v
     if drop_observed is not None:
         overrides["object"]["drop_observed"] = float(drop_observed)
     if n_points:
