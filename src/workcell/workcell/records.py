@@ -35,11 +35,11 @@ class Pose:
     quaternion: np.ndarray
 
     @staticmethod
-    def identity() -> "Pose":
+    def identity() -> Pose:
         return Pose(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
 
     @staticmethod
-    def from_matrix(T: np.ndarray) -> "Pose":
+    def from_matrix(T: np.ndarray) -> Pose:
         from workcell.geometry import matrix_to_quaternion
 
         return Pose(np.asarray(T[:3, 3], dtype=float).copy(), matrix_to_quaternion(T[:3, :3]))
