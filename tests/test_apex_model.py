@@ -196,6 +196,8 @@ def test_labels_from_output_uses_track_ids():
     v, _ = _frames(32, 2)
     x = torch.from_numpy(v.rgb).permute(0, 3, 1, 2).float()[None] / 255.0
     out = model.infer(x)[0]
+    full = model.infer(x, need_loss=True)[0]  # the inference shortcut gives the same masks
+    torch.testing.assert_close(out.masks, full.masks)
     comp, track = labels_from_output(out)
     assert comp.shape == track.shape == (1, 32, 32)
     present_ids = set(out.ids[0][out.ids[0] > 0].tolist())

@@ -51,15 +51,16 @@ def run(args: argparse.Namespace) -> int:
     video = synthetic_video(0, S, T=20)
     cam = CameraModel(S, S, np.array([[S, 0, S / 2], [0, S, S / 2], [0, 0, 1.0]]))
     frames = [RGBDFrame(video.rgb[t % 20], np.zeros((S, S), np.float32), cam, None, t) for t in range(args.frames + 10)]
-    times, model_times = [], []
+    times, model_times, cpu_times = [], [], []
     for i, f in enumerate(tqdm(frames, desc="apex bench")):
         if i % 20 == 0:
             pipe.reset()  # a new 20-frame video, as in the pushing data
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         est = pipe.process(f)
-        dt = time.perf_counter() - t0
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
         if i >= 10:
             times.append(dt)
+            cpu_times.append(dc)
             model_times.append(est.timings["model"])
     t = np.array(times)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
@@ -76,6 +77,9 @@ def run(args: argparse.Namespace) -> int:
         "latency_ms_median": float(1e3 * np.median(t)),
         "latency_ms_p95": float(1e3 * np.percentile(t, 95)),
         "model_ms_median": float(1e3 * np.median(model_times)),
+        # CPU time of this process per frame: what the pipeline costs when it has its cores to itself
+        "cpu_ms_per_frame_median": float(1e3 * np.median(cpu_times)),
+        "fps_cpu_time": float(1.0 / np.median(cpu_times)),
         "bar_fps": BAR_FPS,
         "meets_bar": bool(1.0 / np.median(t) >= BAR_FPS),
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average {load:.2f} at the end",
@@ -89,11 +93,11 @@ def run(args: argparse.Namespace) -> int:
         "",
         f"Command: `workcell bench apex --threads {args.threads} --frames {args.frames}`; weights: {weights}.",
         "",
-        "| model resolution | input | threads | fps (median) | fps (mean) | latency median / p95 (ms) | model step (ms) | bar |",
-        "|---|---|---|---|---|---|---|---|",
+        "| model resolution | input | threads | fps wall (median) | fps wall (mean) | latency median / p95 (ms) | model step (ms) | CPU ms / frame | fps from CPU time | bar (wall) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
         f"| {res['model_resolution']}x{res['model_resolution']} | {S}x{S} | {args.threads} | {res['fps_median']:.1f} | "
         f"{res['fps_mean']:.1f} | {res['latency_ms_median']:.1f} / {res['latency_ms_p95']:.1f} | {res['model_ms_median']:.1f} | "
-        f">= {BAR_FPS:.0f}: {'met' if res['meets_bar'] else 'NOT met'} |",
+        f"{res['cpu_ms_per_frame_median']:.1f} | {res['fps_cpu_time']:.1f} | >= {BAR_FPS:.0f}: {'met' if res['meets_bar'] else 'NOT met'} |",
         "",
         f"Machine: {res['machine']} (shared with other jobs; torch {torch.__version__}).",
         "",

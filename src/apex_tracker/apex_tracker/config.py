@@ -41,7 +41,7 @@ class ApexConfig:
     pres_prior_disc: float = 0.1  # Bernoulli prior of a discovered object's presence
     pres_prior_prop: float = 0.95  # Bernoulli prior that a present object stays present
     pres_threshold: float = 0.5  # object filtering: slots below this are dropped
-    inclusive_kl: bool = True  # KL(p || q) for z_what / z_where as in the thesis (sec. 4.3.4)
+    inclusive_kl: bool = False  # True: KL(p || q) for z_what / z_where as the thesis (sec. 4.3.4); see docs/apex.md
     # --- ablations (thesis Table 4.3) ---
     ablation: str = "none"  # one of ABLATIONS
     # --- training ---

@@ -194,28 +194,45 @@ class PatchDecoder(nn.Module):
 
 
 class BackgroundVAE(nn.Module):
-    """q(z_bg | x_t, m_bg) from a CNN over [x_t, m_bg]; decoder z_bg -> mu_bg (B, 3, H, W)."""
+    """q(z_bg | x_t, m_bg) from a CNN over [x_t, m_bg]; decoder z_bg -> mu_bg (B, 3, H, W).
+
+    The decoder is a full-resolution learned bias image (logits, the static scene seen by the fixed
+    camera; ``init_static`` sets it from the per-pixel median of training frames, no labels) plus a
+    low-resolution (H/4) modulation decoded from z_bg and upsampled bilinearly. The low resolution keeps
+    the background from drawing small or moving things (objects, the arm), which the SGMM with the
+    sharper sigma_bg then leaves to the foreground components (the thesis's argument in sec. 4.4.1)."""
 
     def __init__(self, cfg: ApexConfig) -> None:
         super().__init__()
-        n_down = int(math.log2(cfg.image_size // 4))
+        S = cfg.image_size
+        n_down = int(math.log2(S // 4))
         enc: list[nn.Module] = [conv(4, 16, 2)]
         enc += [conv(16 if i == 0 else 32, 32, 2) for i in range(n_down - 1)]
         self.enc = nn.Sequential(*enc)
         self.enc_fc = nn.Linear(32 * 16, 2 * cfg.z_bg_dim)
         self.dec_fc = nn.Linear(cfg.z_bg_dim, 32 * 16)
+        n_up = int(math.log2(S // 16))  # 4x4 -> H/4
         dec: list[nn.Module] = []
-        for i in range(n_down):
-            last = i == n_down - 1
-            dec += [nn.Upsample(scale_factor=2.0), conv(32, 16 if last else 32)]  # full resolution: 16 channels
-        dec.append(nn.Conv2d(16, 3, 3, 1, 1))
+        for _ in range(n_up):
+            dec += [nn.Upsample(scale_factor=2.0), conv(32, 32)]
+        dec.append(nn.Conv2d(32, 3, 3, 1, 1))
         self.dec = nn.Sequential(*dec)
+        self.static = nn.Parameter(torch.zeros(1, 3, S, S))  # logits of the static background
+        self.size = S
 
     def encode(self, x: Tensor, m_bg: Tensor) -> tuple[Tensor, Tensor]:
         return split_gaussian(self.enc_fc(self.enc(torch.cat([x, m_bg], 1)).flatten(1)))
 
     def decode(self, z: Tensor) -> Tensor:
-        return torch.sigmoid(self.dec(self.dec_fc(z).view(-1, 32, 4, 4)).float())
+        low = self.dec(self.dec_fc(z).view(-1, 32, 4, 4)).float()  # (B, 3, H/4, W/4)
+        mod = Fn.interpolate(low, size=(self.size, self.size), mode="bilinear", align_corners=False)
+        return torch.sigmoid(self.static + mod)
+
+    @torch.no_grad()
+    def init_static(self, frames: Tensor) -> None:
+        """frames (N, 3, H, W) in [0, 1]: set the static logits to their per-pixel median."""
+        med = frames.float().median(dim=0).values.clamp(0.02, 0.98)
+        self.static.copy_(torch.logit(med)[None])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -319,6 +336,11 @@ class Apex(nn.Module):
             next_id=torch.ones(batch, dtype=torch.long, device=device),
         )
 
+    def _patch_channels(self, rgb: Tensor, alpha: Tensor, with_rgb: bool) -> Tensor:
+        """(N, 2 or 5, g, g): [alpha + c, softplus(alpha)] (+ rgb), to be placed with zero padding."""
+        ch = [alpha + self.cfg.mask_c, Fn.softplus(alpha)]
+        return torch.cat(ch + [rgb] if with_rgb else ch, 1)
+
     def _scale(self, raw: Tensor) -> Tensor:
         cfg = self.cfg
         return cfg.min_scale + (cfg.max_scale - cfg.min_scale) * torch.sigmoid(raw)
@@ -383,14 +405,17 @@ class Apex(nn.Module):
         # --- decode propagated objects; scope for discovery -----------------------------------
         rgb_p, alpha_p = self.decoder(z_what_p)  # (B*P, 3, g, g), (B*P, 1, g, g)
         # placed channels: rgb (3), alpha + c (1, zero outside => alpha = -c outside), softplus(alpha) (1)
-        canv_p = place(torch.cat([rgb_p, alpha_p + c, Fn.softplus(alpha_p)], 1), box_p.reshape(B * P, 4), H)
-        canv_p = canv_p.view(B, P, 5, H, W)
+        # placed channels: alpha + c (zero outside => alpha = -c outside), softplus(alpha) (zero outside),
+        # and rgb (only when the likelihood is needed)
+        nc = 5 if need_loss else 2
+        canv_p = place(self._patch_channels(rgb_p, alpha_p, need_loss), box_p.reshape(B * P, 4), H)
+        canv_p = canv_p.view(B, P, nc, H, W)
         if sample:
             z_pres_p = relaxed_bernoulli(q_p, tau)
         else:
             z_pres_p = (q_p > cfg.pres_threshold).float()
         z_pres_p = z_pres_p.view(B, P)
-        m_prop = torch.tanh((canv_p[:, :, 4] * z_pres_p[..., None, None]).sum(1))  # (B, H, W) eq. 4.8, propagated only
+        m_prop = torch.tanh((canv_p[:, :, 1] * z_pres_p[..., None, None]).sum(1))  # (B, H, W) eq. 4.8, propagated only
         scope = 1.0 - m_prop  # s_t
 
         # --- discovery (eq. 4.16-4.18) -------------------------------------------------------
@@ -405,9 +430,9 @@ class Apex(nn.Module):
         dwhat_mu, dwhat_std = split_gaussian(self.what_head(h_what_d))
         z_what_d = draw(dwhat_mu, dwhat_std)  # (B*D, Dw)
         rgb_d, alpha_d = self.decoder(z_what_d)
-        canv_d = place(torch.cat([rgb_d, alpha_d + c, Fn.softplus(alpha_d)], 1), box_d.reshape(B * D, 4), H)
-        canv_d = canv_d.view(B, D, 5, H, W)
-        p_context = context_term(scope, canv_d[:, :, 4])  # eq. 4.18, (B, D)
+        canv_d = place(self._patch_channels(rgb_d, alpha_d, need_loss), box_d.reshape(B * D, 4), H)
+        canv_d = canv_d.view(B, D, nc, H, W)
+        p_context = context_term(scope, canv_d[:, :, 1])  # eq. 4.18, (B, D)
         cd = cells.flatten(2).transpose(1, 2)  # (B, D, F)
         p_proposal = torch.sigmoid(
             self.disc_proposal(torch.cat([cd, z_what_d.view(B, D, Dw), z_where_d], -1)).float().squeeze(-1)
@@ -424,9 +449,9 @@ class Apex(nn.Module):
         )
 
         # --- all foreground candidates ----------------------------------------------------------
-        canv = torch.cat([canv_p, canv_d], 1)  # (B, K1, 5, H, W)
+        canv = torch.cat([canv_p, canv_d], 1)  # (B, K1, nc, H, W)
         z_pres = torch.cat([z_pres_p, z_pres_d], 1)  # (B, K1)
-        masks_fg, m_fg = self.normalise(canv[:, :, 3] - c, canv[:, :, 4], z_pres)  # (B, K1, H, W), (B, H, W)
+        masks_fg, m_fg = self.normalise(canv[:, :, 0] - c, canv[:, :, 1], z_pres)  # (B, K1, H, W), (B, H, W)
         m_bg = (1.0 - masks_fg.sum(1)).clamp_min(0.0) if cfg.scalor_norm else 1.0 - m_fg  # eq. 4.12
 
         if not need_loss:
@@ -465,7 +490,7 @@ class Apex(nn.Module):
         B = x.shape[0]
         P, D = cfg.max_objects, cfg.num_cells
         K1 = P + D
-        mu_fg = canv[:, :, :3]  # (B, K1, 3, H, W)
+        mu_fg = canv[:, :, 2:5]  # (B, K1, 3, H, W)
         # --- background -------------------------------------------------------------------------
         bg_mu_q, bg_std_q = self.background.encode(x, m_bg[:, None])
         z_bg = bg_mu_q + bg_std_q * torch.randn_like(bg_std_q) if self.training else bg_mu_q

@@ -22,6 +22,7 @@ from apex_tracker.checkpoint import save_model
 from apex_tracker.config import ABLATIONS, PRESETS, get_preset
 from apex_tracker.data import Video, VideoFolder, sample_clips, synthetic_video
 from apex_tracker.evaluate import score_videos
+from apex_tracker.figures import video_figure
 from apex_tracker.model import Apex
 from workcell.errors import CheckpointError, DatasetError
 
@@ -94,6 +95,10 @@ def run(args: argparse.Namespace) -> int:
         ck = torch.load(args.init, map_location="cpu", weights_only=True)
         model.load_state_dict(ck["state_dict"])
         print(f"initialised from {args.init}")
+    else:
+        # the static background: per-pixel median of (up to 2000) training frames (no labels involved)
+        frames = np.concatenate([v.rgb[:: max(1, v.rgb.shape[0] // 4)] for v in train_videos[:500]])[:2000]
+        model.background.init_static(torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0)
 
     def checkpoint() -> None:
         torch.save(
@@ -117,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
         if not val_videos:
             return {}
         s = score_videos(model, val_videos)
+        video_figure(model, val_videos[0], out / "val.png")
         model.train()
         score = float(np.nanmean([s["ari_fg"], s["msc_fg"], s["ari"]]))
         s["score"] = score
