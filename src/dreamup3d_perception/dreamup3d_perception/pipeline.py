@@ -158,7 +158,8 @@ class DreamUp3DPipeline:
         recon = self.reconstruct(out, mi) if self.cfg.reconstruct else {}
         remap = np.zeros(S + 2, np.uint16)
         for k, ((s, T_wo), oid) in enumerate(zip(slots, ids)):
-            mask_id = k + 1
+            # the perception contract (CONVENTIONS.md): mask value = the detection's numeric id
+            mask_id = int(oid) if oid.isdigit() and 0 < int(oid) <= 65535 else k + 1
             remap[s] = mask_id
             objects.append(ObjectEstimate(
                 id=oid, mask_id=mask_id, score=float((labels == s).mean()), pose=Pose.from_matrix(T_wo),
