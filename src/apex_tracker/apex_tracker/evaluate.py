@@ -130,6 +130,32 @@ def _native_gt(split_dir, names: list[str]):  # noqa: ANN001, ANN202
             yield z["mask"], z["robot_mask"]
 
 
+MD_ROWS = [
+    ("ari_fg", "ARI-FG", ">= 0.8", 0.89), ("msc_fg", "MSC-FG", ">= 0.65", 0.73), ("ari", "ARI (arm its own segment)", ">= 0.85", 0.93),
+    ("msc", "MSC (arm its own segment)", "", 0.80), ("ari_robot_as_bg", "ARI (arm as background)", "", None),
+    ("mot_mota", "MOTA (objects)", ">= 40", 50.5), ("mot_motp", "MOTP (objects)", "", 83.2), ("mot_matches", "Match %", "", 79.7),
+    ("mot_id_switches_per_video", "ID switches per video", "<= 1", None), ("mot_false_positives", "FP %", "", 29.2),
+    ("mot_misses", "Miss %", "", 20.0), ("mot_with_robot_mota", "MOTA (objects + arm as a track)", "", None),
+    ("robot_segmented_rate", "arm segmented (of frames with the arm visible)", ">= 0.8", None),
+    ("robot_single_component_rate", "arm as one component (IoU > 0.5)", "", None),
+]
+
+
+def _write_md(scores: dict, args, argv) -> None:  # noqa: ANN001
+    """A Markdown table beside the JSON (same name, .md), with the bars of issue 7 and the thesis's APEX."""
+    import sys
+
+    md = [f"# APEX on pushing/{args.split} ({int(scores['videos'])} videos, {int(scores['frames'])} frames)", "",
+          f"Command: `python -m apex_tracker.evaluate {' '.join(argv if argv is not None else sys.argv[1:])}`", "",
+          "| metric | measured | bar (issue 7) | thesis APEX (Table 4.1/4.2) |", "|---|---|---|---|"]
+    for k, label, bar, thesis in MD_ROWS:
+        v = scores.get(k, float("nan"))
+        md.append(f"| {label} | {v:.3f} | {bar} | {'' if thesis is None else thesis} |")
+    md += ["", "Thesis: P2D, 128x128, 4e4 iterations on a GPU, mean of 4 seeds; MOT figures in %. "
+           "Definitions in the docstring of apex_tracker/evaluate.py.", ""]
+    args.out.with_suffix(".md").write_text("\n".join(md))
+
+
 def main(argv: list[str] | None = None) -> int:
     """`python -m apex_tracker.evaluate`: APEX's own scores (incl. the robot-arm rate and MOT with the arm
     as a track) on a pushing split, ground truth at its native resolution; writes JSON (+ a PNG figure)."""
@@ -161,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
                    "first": names[0] if names else "", "last": names[-1] if names else ""})
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(scores, indent=2) + "\n")
+    _write_md(scores, args, argv)
     if args.figure is not None and folder.videos:
         video_figure(model, folder.videos[0], args.figure)
     for k in ("ari_fg", "msc_fg", "ari", "msc", "mot_mota", "mot_id_switches_per_video", "mot_with_robot_mota",
