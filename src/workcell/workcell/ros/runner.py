@@ -6,14 +6,17 @@
 - fills in the workcell ROS environment defaults before ``rclpy.init`` (discovery range,
   shared-memory profile) when the node was started by hand;
 - Ctrl-C (SIGINT) and SIGTERM end the spin cleanly and return 0 (rclpy's own signal
-  handlers shut the context down; we catch what they raise);
+  handlers shut the context down; we catch what they raise, including the RuntimeError
+  rclpy raises when the signal interrupts the take of a message);
 - a WorkcellError raised while building the node (bad parameter, missing checkpoint)
   is logged as one line and returns 1, never a traceback.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 from collections.abc import Callable
 
 from workcell.env import apply_ros_environment
@@ -26,6 +29,7 @@ def spin_node(make_node: Callable[[], object], argv: list[str] | None = None, ex
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    interrupted = _watch_sigint()
     rclpy.init(args=sys.argv if argv is None else argv)
     node = None
     code = 0
@@ -37,6 +41,13 @@ def spin_node(make_node: Callable[[], object], argv: list[str] | None = None, ex
             executor.add_node(node)  # type: ignore[attr-defined]
             executor.spin()  # type: ignore[attr-defined]
     except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    except RuntimeError:
+        # rclpy race on Ctrl-C: when the signal lands while the executor converts a taken message,
+        # pybind11 turns it into "Unable to convert call argument '0' to Python object". With the
+        # context already shut down this is a normal end; otherwise it is a real error.
+        if rclpy.ok() and not interrupted.is_set():
+            raise
         code = 0
     except WorkcellError as exc:
         name = node.get_name() if node is not None else _node_name_from_args(sys.argv if argv is None else argv)  # type: ignore[attr-defined]
@@ -52,6 +63,24 @@ def spin_node(make_node: Callable[[], object], argv: list[str] | None = None, ex
             except Exception:  # noqa: BLE001 - best effort during shutdown
                 pass
     return code
+
+
+def _watch_sigint() -> threading.Event:
+    """An Event set when SIGINT arrives (the Python handler still raises KeyboardInterrupt)."""
+    flag = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        return flag
+    prev = signal.getsignal(signal.SIGINT)
+
+    def on_sigint(signum: int, frame: object) -> None:
+        flag.set()
+        if callable(prev):
+            prev(signum, frame)
+        else:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_sigint)
+    return flag
 
 
 def _node_name_from_args(argv: list[str]) -> str:
