@@ -76,6 +76,7 @@ class ObjectConfig:
     voxels_infer: int = 8  # ... and at inference (the same: the shape-GRAF is poor between its training voxels)
     completion_max_dist_m: float = 0.04  # completion voxels farther than this from the observed points are dropped (0 = keep all)
     occupancy_threshold: float = 0.5  # phi_T of eq. 6.3
+    box_on_table: bool = True  # add the box cloud's projection onto the table plane (objects rest on it; the geometric baseline's extend_to_table)
     bg_thickness_m: float = 0.008  # the background GRAF is a slab of this half-thickness around the plane
     so3_level_train: int = 1  # HEALPix SO(3) grid level in training (576 rotations)
     so3_level_infer: int = 2  # ... and at inference (4,608 rotations), then a local refinement
@@ -156,7 +157,7 @@ class DreamUp3DConfig:
 # Fields that change the network's tensors: a checkpoint must agree on these with the preset it claims.
 ARCH_SECTIONS = ("backbone", "segmentation", "object")
 ARCH_EXEMPT = {("object", "shape_completion"), ("object", "drop_observed"), ("object", "so3_level_infer"),
-               ("object", "voxels_infer"), ("object", "occupancy_threshold"), ("object", "completion_max_dist_m"),
+               ("object", "voxels_infer"), ("object", "occupancy_threshold"), ("object", "box_on_table"), ("object", "completion_max_dist_m"),
                ("object", "box_refine_steps"), ("segmentation", "min_points")}
 
 

@@ -228,6 +228,10 @@ class DreamUp3D(nn.Module):
                         comp = comp[np.isfinite(dist)]
                     n_comp[b, s] = len(comp)
                     cloud = np.concatenate([obs, comp], 0) if len(comp) else obs
+                if ob.box_on_table:  # objects rest on the table: their footprint reaches the plane (z = 0)
+                    foot = cloud[cloud[:, 2] > 0.0].copy()
+                    foot[:, 2] = 0.0
+                    cloud = np.concatenate([cloud, foot], 0)
                 ref = None if reference is None else reference[b, s]
                 fit = min_volume_box(cloud, level=level, beta=ob.box_beta, reference=ref, refine_steps=refine, rng=rng)
                 R[b, s], T[b, s], size[b, s] = fit.R, fit.center, fit.size
