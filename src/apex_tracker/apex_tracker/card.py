@@ -64,6 +64,9 @@ def _bars(test: dict | None, fps: dict | None) -> list[str]:
             verdict = "not measured"
         else:
             verdict = "met" if (v <= bar if lower_is_better else v >= bar) else "NOT met"
+            matches = test.get("mot_matches") if test is not None else None
+            if lower_is_better and verdict == "met" and matches is not None and matches < 50.0:
+                verdict = f"met only vacuously ({matches:.1f} % of the objects matched: few tracks to switch)"
         out.append(f"| {label} {'<=' if lower_is_better else '>='} {bar} | {_fmt(v)} | {verdict} |")
     if fps is not None:
         f = float(fps["fps_median"])
