@@ -114,7 +114,7 @@ class ApexConfig:
 
 
 PRESETS: dict[str, ApexConfig] = {
-    # 64x64, sized for ~2 h on 2 shared CPU cores (see docs/apex.md for the measured speed)
+    # 64x64; measured: 5,000 iterations in 63 min on one shared CPU core with jemalloc (docs/apex.md, Results)
     "cpu": ApexConfig(lr=4e-4, seq_len=5, iterations=5000, tau_anneal=2000, val_every=250, val_videos=20),
     # the thesis's setting at 128x128 (batch 4, 4e4 iterations, lr 1e-4, full 20-frame sequences);
     # defined but never trained here (no accelerator was lent to this work)
