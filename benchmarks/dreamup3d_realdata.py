@@ -3,7 +3,8 @@
     .venv/bin/python benchmarks/dreamup3d_realdata.py [--realdata ../shared/realdata] [--out benchmarks/results]
 
 Nothing is tuned on these frames (sim-trained model, default options). Frames are used in the camera
-frame (T_world_camera unknown: the table frame comes from the RANSAC plane). Writes overlays
+frame (T_world_camera unknown: the table frame comes from the RANSAC plane; the geometric baseline is
+given the table frame of DreamUp3D's RANSAC plane as its world). Writes overlays
 (benchmarks/results/dreamup3d_real_<frame>.png) and benchmarks/results/dreamup3d_realdata.json/.md with
 ARI-FG / MSC-FG where the folder has masks (m2t2-real4: pseudo-labels, not ground truth; graspnet: none).
 The frames themselves are never copied into the repository.
@@ -12,6 +13,7 @@ The frames themselves are never copied into the repository.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pickle
 import sys
@@ -87,11 +89,19 @@ def main(argv: list[str] | None = None) -> int:
     for name, frame, seg in frames(root):
         row: dict = {"frame": name, "size": f"{frame.rgb.shape[1]}x{frame.rgb.shape[0]}", "has_masks": seg is not None}
         masks = {}
+        T_cam_table = None
         for pname, pipe in pipes.items():
             pipe.reset()
+            inp = frame
+            if pname == "geometric" and frame.T_world_camera is None and T_cam_table is not None:
+                # the baseline needs a camera pose to find the table: the table frame of DreamUp3D's own
+                # RANSAC plane (geometric preprocessing, nothing learned) stands in for `world`
+                inp = dataclasses.replace(frame, T_world_camera=np.linalg.inv(T_cam_table))
             t0 = time.perf_counter()
             try:
-                est = pipe.process(frame)
+                est = pipe.process(inp)
+                if pname == "dreamup3d" and "T_world_table" in est.extras:
+                    T_cam_table = np.asarray(est.extras["T_world_table"], float)
             except WorkcellError as exc:
                 row[pname] = {"error": f"{type(exc).__name__}: {exc}"}
                 continue
