@@ -131,6 +131,10 @@ def test_node_tracks_a_pushed_object_over_dds() -> None:
             assert spin_until(reported, 10), diags[-1:]
             assert session.proc.poll() is None
         finally:
+            # destroy the node before the context: a live participant would keep its publishers on
+            # this test run's ROS domain and disturb the later tests (seen: recorded QoS, frames)
+            ex.shutdown()
+            node.destroy_node()
             rclpy.shutdown(context=context)
     if not tracked:
         # the node's mechanics above all passed; the shipped cpu checkpoint itself does not track

@@ -153,4 +153,8 @@ def test_node_turns_sim_frames_into_detections_over_dds() -> None:
             assert after in got["obj"], session.tail()
             assert session.proc.poll() is None
         finally:
+            # destroy the node before the context: a live participant would keep its publishers on
+            # this test run's ROS domain and disturb the later tests (seen: recorded QoS, frames)
+            ex.shutdown()
+            node.destroy_node()
             rclpy.shutdown(context=context)
