@@ -41,9 +41,12 @@ class CameraFrames:
 
     ``fresh(timeout_s)`` returns a frame received after the call (so after the last motion
     ended), with T_world_camera from TF. Frames are converted only when asked for.
+    skip: frames dropped after the call. 2, because when a motion or a scene reset returns, up
+    to two older frames can still be on their way (sim_bridge finishes frame k in a second thread
+    while it renders k+1); with 1, a test once saw the pre-reset layout and found nothing to do.
     """
 
-    def __init__(self, node: Node, callback_group=None, skip: int = 1) -> None:  # noqa: ANN001
+    def __init__(self, node: Node, callback_group=None, skip: int = 2) -> None:  # noqa: ANN001
         self.node = node
         self.skip = skip
         self.tf = TfBuffer()
