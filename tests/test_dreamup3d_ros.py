@@ -138,6 +138,8 @@ def test_node_turns_sim_frames_into_detections_over_dds() -> None:
             # bad input: wrong encoding, zero depth -> rejected, counted; the node keeps running
             bad = t0 + 10**10
             send(shots[0], bad, color=numpy_to_image(np.zeros((480, 640), np.uint8), "mono8", bad, C.FRAME_CAMERA_OPTICAL))
+            # one bad frame at a time: the node keeps only the latest pending frame (a newer one replaces it)
+            assert spin_until(lambda: diags and int(diags[-1].get("rejected", 0)) >= 1, 20), diags[-1:]
             pub_d.publish(meters_to_depth_image(np.zeros((480, 640), np.float32), bad + 1, C.FRAME_CAMERA_OPTICAL))
             pub_c.publish(numpy_to_image(shots[0].frame.rgb, "rgb8", bad + 1, C.FRAME_CAMERA_OPTICAL))
 
