@@ -23,7 +23,7 @@ from workcell_msgs.srv import ResetScene, SetGoal
 
 from workcell import constants as C
 from workcell.errors import WorkcellError
-from workcell.ros.conversions import detection3d_array_to_objects, image_to_mask, image_to_numpy
+from workcell.ros.conversions import detection3d_array_to_objects, image_to_mask, image_to_numpy, stamp_to_ns
 from workcell.ros.qos import reliable_qos, sensor_qos
 
 
@@ -150,15 +150,30 @@ class StackClient:
         return {"rgb": np.ascontiguousarray(rgb), "gt_mask": gt_mask,
                 "gt": {o.id: o for o in gt}}
 
-    def planner_view(self, after: float = 0.0, first: bool = False) -> dict:
+    def planner_view(self, after: float = 0.0, first: bool = False, stamp_ns: int | None = None,
+                     wait_s: float = 3.0) -> dict:
         """The planner's published perception (objects and instance mask) received after ``after``
-        (monotonic time): the last one, or the first one with ``first``; empty if none."""
+        (monotonic time), chosen by the header stamp of the frame it was computed from: the one
+        stamped ``stamp_ns`` (waited for up to ``wait_s``), else the latest frame, or the earliest
+        with ``first``. Empty if none. Stamps, not arrival order: a message delivered late must not
+        stand for a later frame (the demo figure once showed a mask of another layout)."""
         from rearrange_planner.node import TOPIC_MASK, TOPIC_OBJECTS
 
+        def st(msg) -> int:  # noqa: ANN001
+            return stamp_to_ns(msg.header.stamp)
+
         def pick(topic: str):  # noqa: ANN202
-            with self._lock:
-                got = [m for t, m in self.history.get(topic, []) if t > after]
-            return (got[0] if first else got[-1]) if got else None
+            deadline = time.monotonic() + wait_s
+            while True:
+                with self._lock:
+                    got = [m for t, m in self.history.get(topic, []) if t > after]
+                if stamp_ns is not None:
+                    hit = [m for m in got if st(m) == stamp_ns]
+                    if hit or time.monotonic() > deadline:
+                        return hit[-1] if hit else None
+                    time.sleep(0.05)
+                    continue
+                return (min(got, key=st) if first else max(got, key=st)) if got else None
 
         objs, mask = pick(TOPIC_OBJECTS), pick(TOPIC_MASK)
         return {"objects": detection3d_array_to_objects(objs) if objs else [],

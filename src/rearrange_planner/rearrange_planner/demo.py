@@ -153,7 +153,9 @@ def run(args: argparse.Namespace) -> int:
                 say("\n[3/6] capturing the camera frame as the goal image and parsing it with perception ...")
                 t_goal = time.monotonic()
                 g = client.set_goal()
-                goal_view = client.planner_view(after=t_goal)
+                from workcell.ros.conversions import stamp_to_ns
+
+                goal_view = client.planner_view(after=t_goal, stamp_ns=stamp_to_ns(g.stamp))
                 note(f"      {g.message}")
                 say(f"\n[4/6] shuffling: the simulator rebuilds the scene with the same objects in new places "
                     f"(layout seed {start_seed}) ...")
@@ -174,6 +176,7 @@ def run(args: argparse.Namespace) -> int:
                              f"[{f.n_placed}/{f.n_goal} at their goals before this move]")
 
                 result = client.rearrange(on_feedback=on_fb, timeout_s=args.timeout)
+                time.sleep(0.5)  # the planner's last perception may still be in flight when the result arrives
                 start_view = client.planner_view(after=t_run, first=True)
                 final_view = client.planner_view(after=t_run)
                 final_snap = client.snapshot()
