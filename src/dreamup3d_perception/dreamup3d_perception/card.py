@@ -21,13 +21,13 @@ from dreamup3d_perception.checkpoint import read_checkpoint, save_checkpoint
 from dreamup3d_perception.config import DreamUp3DConfig
 from dreamup3d_perception.model import DreamUp3D
 
-# (metric key in metrics.json, bar text, predicate)
+# (dotted key suffix in the metrics.json of `workcell evaluate`, bar text, predicate)
 BARS: list[tuple[str, str, Any]] = [
-    ("ari_fg", "ARI-FG >= 0.85", lambda v: v >= 0.85),
-    ("msc_fg", "MSC-FG >= 0.8", lambda v: v >= 0.8),
-    ("acc@0.5", "box IoU accuracy at 0.5 >= 0.6", lambda v: v >= 0.6),
-    ("matching_cosine", "matching accuracy (cosine) >= 80%", lambda v: v >= 0.8),
-    ("recon_mean_m", "GT-to-reconstruction mean <= 0.01 m", lambda v: v <= 0.01),
+    ("segmentation.ari_fg.mean", "ARI-FG >= 0.85", lambda v: v >= 0.85),
+    ("segmentation.msc_fg.mean", "MSC-FG >= 0.8", lambda v: v >= 0.8),
+    ("pose.acc@0.5", "box IoU accuracy at 0.5 >= 0.6", lambda v: v >= 0.6),
+    ("matching.accuracy_cosine_pct", "matching accuracy (cosine) >= 80%", lambda v: v >= 80.0),
+    ("reconstruction.gt_to_recon_mean_m.mean", "GT-to-reconstruction mean <= 0.01 m", lambda v: v <= 0.01),
 ]
 
 
