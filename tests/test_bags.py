@@ -46,11 +46,13 @@ WORKCELL = str(Path(sys.executable).parent / "workcell")
 
 
 def write_synthetic_bag(path: Path, n_frames: int, cfg: SyntheticConfig = SMALL,
-                        wcfg: BagWriterConfig | None = None) -> list[tuple[str, int, object, bytes]]:
+                        wcfg: BagWriterConfig | None = None,
+                        tf_static_after: int = 0) -> list[tuple[str, int, object, bytes]]:
     """A bag like a recorded camera session; returns [(topic, log_time, msg, cdr)] in write order.
 
     (The CDR bytes are kept: rclpy leaves padding uninitialised, so serialising the same
-    message again need not give the same bytes.)"""
+    message again need not give the same bytes.) ``tf_static_after``: log /tf_static after that
+    many frames (a recorder that discovered the latched publisher late)."""
     written = []
     with BagWriter(path, wcfg) as bag:
         for topic, type_name in TYPES.items():
@@ -58,8 +60,9 @@ def write_synthetic_bag(path: Path, n_frames: int, cfg: SyntheticConfig = SMALL,
             bag.add_topic(TopicInfo(topic, type_name, [qos]))
         tf = static_tf(cfg)
         data = serialize_message(tf)
-        bag.write(TOPIC_TF_STATIC, data, cfg.start_ns)
-        written.append((TOPIC_TF_STATIC, cfg.start_ns, tf, data))
+        t_tf = cfg.start_ns if tf_static_after == 0 else stamp_ns(cfg, tf_static_after - 1) + 2_000_000
+        bag.write(TOPIC_TF_STATIC, data, t_tf)
+        written.append((TOPIC_TF_STATIC, t_tf, tf, data))
         for i in range(n_frames):
             for k, (topic, msg) in enumerate(frame_messages(cfg, i).items()):
                 t = stamp_ns(cfg, i) + 1_000_000 + k * 1000  # received a little after the stamp
@@ -463,3 +466,18 @@ def test_iter_rgbd_frames_pairs_by_stamp_and_composes_tf(tmp_path: Path) -> None
 
     with pytest.raises(BagError, match="unknown topic"):
         next(iter_rgbd_frames(bag, FrameConfig(color_topic="/nope")))
+
+
+def test_tf_static_logged_after_the_first_frames_still_applies_to_them(tmp_path: Path) -> None:
+    """A late-joining recorder logs the latched /tf_static after some images (a CI demo bag):
+    static transforms hold for all time, so every frame gets its world transform."""
+    from rearrange_planner.frames import frame_from_bag
+    from workcell.bags.frames import iter_rgbd_frames
+
+    bag = tmp_path / "bag"
+    write_synthetic_bag(bag, 4, tf_static_after=2)
+    frames = list(iter_rgbd_frames(bag))
+    assert len(frames) == 4
+    for f in frames:
+        assert f.T_world_camera is not None and np.allclose(f.T_world_camera, T_world_camera(SMALL), atol=1e-9)
+    assert np.allclose(frame_from_bag(bag).T_world_camera, T_world_camera(SMALL), atol=1e-9)

@@ -80,6 +80,30 @@ class FrameAssembler:
         c = self.config
         return [c.color_topic, c.depth_topic, c.info_topic, TOPIC_TF, TOPIC_TF_STATIC]
 
+    def preload_static(self, bag: BagReader) -> int:
+        """Feed the bag's /tf_static messages ahead of the frames; returns how many.
+
+        Static transforms hold for all time, but a recorder that joins late gets the publisher's
+        transient-local /tf_static only on discovery, so it can be logged after the first images
+        (seen: a demo bag whose first frame had no world transform). Reading them first is what
+        a player does when it latches /tf_static at start. Adding them again later is harmless.
+        """
+        from rclpy.serialization import deserialize_message
+        from tf2_msgs.msg import TFMessage
+
+        from workcell.ros.tf_buffer import TransformError
+
+        if TOPIC_TF_STATIC not in bag.topics:
+            return 0
+        n = 0
+        for m in bag.messages([TOPIC_TF_STATIC]):
+            try:
+                self.tf.add_message(deserialize_message(m.data, TFMessage), static=True)
+                n += 1
+            except (TransformError, ValueError, TypeError, RuntimeError):
+                self.notes["TF messages with invalid transforms (those ignored)"] += 1
+        return n
+
     def add(self, m: BagMessage) -> list[AssembledFrame]:
         from rclpy.serialization import deserialize_message
         from sensor_msgs.msg import CameraInfo, Image
@@ -139,6 +163,7 @@ def iter_rgbd_frames(bag_path: str | os.PathLike[str], config: FrameConfig | Non
     with BagReader(bag_path) as bag:
         c = assembler.config
         bag.check_topics([c.color_topic, c.depth_topic, c.info_topic])
+        assembler.preload_static(bag)
         wanted = [t for t in assembler.topics if t in bag.topics]
         for m in bag.messages(wanted):
             for f in assembler.add(m):

@@ -159,6 +159,7 @@ def replay(bag_path: str | os.PathLike[str], config: ReplayConfig) -> ReplayRepo
             world_frame=config.world_frame, max_stamp_skew_ns=config.max_stamp_skew_ns,
             tf_tolerance_ns=config.tf_tolerance_ns,
         ))
+        assembler.preload_static(bag)
         inputs = set(assembler.topics)
         with BagWriter(config.output, wcfg) as out:
             for t in bag.topics.values():
