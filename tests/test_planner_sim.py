@@ -81,3 +81,19 @@ def test_geometric_perception_episode(workcell):
     _check(ep, 0.03)
     # the goal was parsed from the camera frame: one perceived goal object per real object
     assert ep.result.final_match is not None and len(ep.result.final_match.matches) == 2
+
+
+def test_every_four_object_episode_finds_graspable_layouts():
+    """With 4 objects about 1 random layout in 5 is graspable; goal and start are searched
+    separately among 50 replacements each (8 of 20 benchmark episodes once found no pair in 10)."""
+    from rearrange_planner.config import PlannerConfig
+    from rearrange_planner.sim import choose_layouts
+    from rearrange_planner.tasks import layout_graspable
+    from sim_bridge.core import SimConfig, Workcell
+
+    task, cfg = task_for_objects(4), PlannerConfig()
+    with Workcell(SimConfig()) as wc:
+        for i in (1, 4, 7, 11):  # episodes that found no pair before
+            goal_seed, start_seed = choose_layouts(wc, task, task.episode_seed(i), cfg)
+            for s in (goal_seed, start_seed):
+                assert layout_graspable(wc.reset(seed=s, names=list(task.objects)), cfg)

@@ -94,7 +94,7 @@ def run_row(perception: str, counts: list[int], episodes: int, first: int, confi
                 per_ep.append({"seed": seed, "status": ep.result.status, "message": ep.result.message,
                                "errors_m": {o.name: round(o.error_m, 4) for o in ep.objects},
                                "steps": [f"{r.action.kind.value} {r.object_id}: "
-                                         f"{'ok' if r.outcome and r.outcome.success else 'failed ' + (r.outcome.failure if r.outcome else '')}"
+                                         f"{'ok' if r.outcome and r.outcome.success else 'failed ' + (f'{r.outcome.failure} ({r.outcome.message})' if r.outcome else '')}"
                                          for r in ep.result.steps]})
                 bar.set_postfix(mean_m=f"{np.mean(errs):.3f}")
             e = np.array(errs, float)

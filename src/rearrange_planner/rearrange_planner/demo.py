@@ -86,18 +86,20 @@ def _states(res) -> list:  # noqa: ANN001 (ResetScene.Response) -> list[ObjectSt
 
 
 def choose_layouts(client, task, seed: int):  # noqa: ANN001, ANN201
-    """As rearrange_planner.sim.choose_layouts, over ROS: the first graspable (goal, start) pair.
-    Leaves the simulator in the goal layout; returns (goal seed, start seed, goal ResetScene response)."""
+    """As rearrange_planner.sim.choose_layouts, over ROS: the first graspable start layout, then the
+    first graspable goal layout, each among its own replacement seeds. Leaves the simulator in the
+    goal layout; returns (goal seed, start seed, goal ResetScene response)."""
     from rearrange_planner.tasks import LAYOUT_ATTEMPTS, layout_graspable
 
-    for attempt in range(LAYOUT_ATTEMPTS):
-        goal_seed, start_seed = task.layout_seeds(seed, attempt)
-        if not layout_graspable(_states(client.reset_scene(start_seed, list(task.objects)))):
-            continue
-        goal = client.reset_scene(goal_seed, list(task.objects))
-        if layout_graspable(_states(goal)):
-            return goal_seed, start_seed, goal
-    raise WorkcellError(f"no graspable layout pair for episode seed {seed}")
+    start_seed = next((s for s in (task.layout_seeds(seed, k)[1] for k in range(LAYOUT_ATTEMPTS))
+                       if layout_graspable(_states(client.reset_scene(s, list(task.objects))))), None)
+    if start_seed is not None:
+        for attempt in range(LAYOUT_ATTEMPTS):
+            goal_seed = task.layout_seeds(seed, attempt)[0]
+            goal = client.reset_scene(goal_seed, list(task.objects))
+            if layout_graspable(_states(goal)):
+                return goal_seed, start_seed, goal
+    raise WorkcellError(f"no graspable layout pair for episode seed {seed} in {LAYOUT_ATTEMPTS} attempts")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -208,13 +208,17 @@ PerceptionFactory = Callable[[object, TaskSpec, SimCamera], object]
 
 
 def choose_layouts(wc, task: TaskSpec, seed: int, config: PlannerConfig) -> tuple[int, int]:  # noqa: ANN001
-    """The first (goal, start) layout seed pair of the episode whose layouts are both graspable."""
-    for attempt in range(LAYOUT_ATTEMPTS):
-        goal_seed, start_seed = task.layout_seeds(seed, attempt)
-        if layout_graspable(wc.reset(seed=start_seed, names=list(task.objects)), config) and \
-                layout_graspable(wc.reset(seed=goal_seed, names=list(task.objects)), config):
-            return goal_seed, start_seed
-    raise SimError(f"no graspable layout pair for episode seed {seed} in {LAYOUT_ATTEMPTS} attempts")
+    """(goal seed, start seed) of the episode: each the first of its replacement seeds whose layout is graspable."""
+    out = []
+    for side in (0, 1):  # goal, start
+        for attempt in range(LAYOUT_ATTEMPTS):
+            s = task.layout_seeds(seed, attempt)[side]
+            if layout_graspable(wc.reset(seed=s, names=list(task.objects)), config):
+                out.append(s)
+                break
+        else:
+            raise SimError(f"no graspable {('goal', 'start')[side]} layout for episode seed {seed} in {LAYOUT_ATTEMPTS} attempts")
+    return out[0], out[1]
 
 
 def run_episode(

@@ -26,8 +26,10 @@ if TYPE_CHECKING:
 
 TEST_SEED_BASE = 2_000_000  # docs/ARCHITECTURE.md: test split seeds [2e6, 3e6)
 TASK_SEED_BLOCK = 10_000  # each task's layout seeds: TEST_SEED_BASE + task.seed_offset + [0, 10000)
-MAX_EPISODES = 500  # episode indices [0, 500): seeds offset + 2 i (goal) and + 1 (start)
-LAYOUT_ATTEMPTS = TASK_SEED_BLOCK // (2 * MAX_EPISODES)  # replacement layouts per episode (10)
+MAX_EPISODES = 100  # episode indices [0, 100): seeds offset + 2 i (goal) and + 1 (start)
+LAYOUT_ATTEMPTS = TASK_SEED_BLOCK // (2 * MAX_EPISODES)  # replacement layouts per episode (50)
+# (with 4 objects about 1 random layout in 5 is graspable: goal and start are searched separately,
+# so an episode fails to find its pair with probability about 2 x 0.8^50, i.e. never in practice)
 
 
 @dataclass(frozen=True)
@@ -57,7 +59,8 @@ class TaskSpec:
     @staticmethod
     def layout_seeds(seed: int, attempt: int = 0) -> tuple[int, int]:
         """(goal layout seed, start layout seed) of an episode seed; ``attempt`` k > 0 gives the
-        k-th replacement pair (when a layout is not graspable), still in the task's seed block."""
+        k-th replacement seeds (for a layout that is not graspable), still in the task's seed block.
+        The goal and the start layout take the first graspable of their own replacements."""
         if not 0 <= attempt < LAYOUT_ATTEMPTS:
             raise ConfigError(f"layout attempt must be in [0, {LAYOUT_ATTEMPTS}), got {attempt}")
         return seed + 2 * MAX_EPISODES * attempt, seed + 2 * MAX_EPISODES * attempt + 1
