@@ -219,3 +219,52 @@ def test_test_preset_trains_and_loss_falls(dataset, cfg, tmp_path):
         load_model(tmp_path / "bad")
     with pytest.raises(CheckpointError):
         load_model(tmp_path / "missing")
+
+
+def test_alternative_completion_seeds_are_members_and_add_completion_voxels(dataset, cfg):
+    """completion_seeds > 1: the extra seeds are member points of their slot (first the one nearest
+    the slot centroid), deterministic, and their voxel grids join the box cloud."""
+    torch.manual_seed(0)
+    cache = build_cache(dataset, "train", cfg)
+    items = valid_items(cache)
+    batch = make_batch(cache, items[:2], cfg, np.random.default_rng(0))
+    model = DreamUp3D(cfg).eval()
+    N = batch.points.shape[1]
+    S = cfg.segmentation.n_slots
+    members = torch.zeros(2, S, N, dtype=torch.bool)
+    members[:, 0, : N // 2] = True  # slot 0 owns the first half of the points, the others nothing
+    seeds = torch.zeros(2, S, dtype=torch.long)
+    alts = model.alternative_seeds(batch, members, seeds, 2)
+    assert len(alts) == 2
+    for alt in alts:
+        assert bool(members[0, 0, alt[0, 0]]) and bool(members[1, 0, alt[1, 0]])
+        assert torch.equal(alt[:, 1:], seeds[:, 1:])  # slots without members keep their seed
+    centroid = batch.points[0, : N // 2].mean(0)
+    d = torch.linalg.norm(batch.points[0, : N // 2] - centroid, dim=-1)
+    assert int(alts[0][0, 0]) == int(d.argmin())
+    assert all(torch.equal(a, b) for a, b in zip(alts, model.alternative_seeds(batch, members, seeds, 2)))
+    # the union of completions: occupied voxels of every grid join the cloud
+    V = model.grid().shape[0]
+    logits = torch.full((2, S, V), 10.0)  # "everything occupied"
+    one = model.fit_poses(batch, members, seeds, logits, level=1, refine=0)
+    two = model.fit_poses(batch, members, seeds, logits, level=1, refine=0, extra_completions=[(logits, alts[0])])
+    assert two.n_comp[0, 0] >= one.n_comp[0, 0]
+
+
+def test_inference_options_of_a_checkpoint_can_be_changed_and_others_are_refused(cfg, tmp_path):
+    from dreamup3d_perception.checkpoint import main, read_checkpoint, set_inference_options
+
+    model = DreamUp3D(cfg)
+    save_checkpoint(tmp_path / "m" / "model.pt", model)
+    changed = set_inference_options(tmp_path / "m", {"completion_max_dist_m": 0.05, "completion_seeds": 3})
+    assert changed["completion_max_dist_m"][1] == 0.05
+    again = load_model(tmp_path / "m")
+    assert again.cfg.object.completion_seeds == 3 and again.cfg.object.completion_max_dist_m == 0.05
+    for (k, a), b in zip(model.state_dict().items(), again.state_dict().values()):
+        assert torch.equal(a, b), k  # weights untouched
+    assert read_checkpoint(tmp_path / "m")["config"]["object"]["completion_seeds"] == 3
+    with pytest.raises(CheckpointError, match="not an inference option"):
+        set_inference_options(tmp_path / "m", {"z_dim": 8})
+    assert main([str(tmp_path / "m"), "--set", "voxels=4"]) == 2
+    assert main([str(tmp_path / "m"), "--set", "completion_seeds=1"]) == 0
+    assert load_model(tmp_path / "m").cfg.object.completion_seeds == 1

@@ -72,3 +72,69 @@ def load_model(path: str | Path | None = None, preset: str | None = None, overri
         raise CheckpointError(f"checkpoint weights do not fit the {cfg.preset!r} network: {exc}") from exc
     model.eval()
     return model
+
+
+def set_inference_options(path: str | Path, options: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
+    """Change inference-only options (ARCH_EXEMPT fields) stored in a checkpoint; the weights stay.
+
+    Rewrites model.pt (atomically) and config.json. Returns name -> (old, new).
+    """
+    from dreamup3d_perception.config import ARCH_EXEMPT
+
+    path = Path(path)
+    file = path / "model.pt" if path.is_dir() else path
+    payload = read_checkpoint(file)
+    cfg = payload["config"]
+    changed: dict[str, tuple[Any, Any]] = {}
+    for name, value in options.items():
+        sec = next((s for s, n in ARCH_EXEMPT if n == name), None)
+        if sec is None:
+            allowed = ", ".join(sorted(n for _, n in ARCH_EXEMPT))
+            raise CheckpointError(f"{name!r} is not an inference option; inference options: {allowed}")
+        old = cfg[sec].get(name)
+        if old is not None and not isinstance(value, type(old)) and not (isinstance(old, float) and isinstance(value, int)):
+            raise CheckpointError(f"{name}: expected a {type(old).__name__}, got {value!r}")
+        cfg[sec][name] = value
+        changed[name] = (old, value)
+    DreamUp3DConfig.from_dict(cfg)  # still a valid config
+    tmp = file.with_suffix(".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, file)
+    (file.parent / "config.json").write_text(json.dumps(cfg, indent=2) + "\n")
+    return changed
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m dreamup3d_perception.checkpoint DIR --set name=value ...``"""
+    import argparse
+
+    p = argparse.ArgumentParser(
+        prog="python -m dreamup3d_perception.checkpoint",
+        description="Show a DreamUp3D checkpoint's inference options, or change them (--set); the weights are not touched.")
+    p.add_argument("checkpoint", nargs="?", default=str(DEFAULT_MODEL_DIR), help="checkpoint file or directory (default: shipped)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="an inference option (JSON value), e.g. completion_seeds=2; repeatable")
+    args = p.parse_args(argv)
+    from dreamup3d_perception.config import ARCH_EXEMPT
+
+    try:
+        opts = {}
+        for item in args.set:
+            name, sep, raw = item.partition("=")
+            if not sep:
+                raise CheckpointError(f"--set {item!r}: expected NAME=VALUE")
+            opts[name.strip()] = json.loads(raw)
+        if opts:
+            for name, (old, new) in set_inference_options(args.checkpoint, opts).items():
+                print(f"{name}: {old} -> {new}")
+        cfg = read_checkpoint(args.checkpoint)["config"]
+        for sec, name in sorted(ARCH_EXEMPT):
+            print(f"{sec}.{name} = {cfg[sec].get(name, '(default)')}")
+    except (CheckpointError, json.JSONDecodeError) as exc:
+        print(f"error: {exc}")
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -74,8 +74,9 @@ class ObjectConfig:
     box_size_m: float = 0.28  # b of eq. 6.1: side of the cube in which an object GRAF lives
     voxels: int = 8  # S: shape voxels per side (S^3 in the object cube) in training
     voxels_infer: int = 8  # ... and at inference (the same: the shape-GRAF is poor between its training voxels)
-    completion_max_dist_m: float = 0.04  # completion voxels farther than this from the observed points are dropped (0 = keep all)
+    completion_max_dist_m: float = 0.04  # completion voxels farther than this from the observed points are dropped (0 = keep all); the shipped cpu checkpoint infers with 0.05 (chosen on val, docs/dreamup3d.md)
     occupancy_threshold: float = 0.5  # phi_T of eq. 6.3
+    completion_seeds: int = 2  # inference only: shape completions from this many seeds per slot (the IC-SBP seed, the member nearest the slot centroid, then farthest members), occupied voxels united
     box_on_table: bool = True  # add the box cloud's projection onto the table plane (objects rest on it; the geometric baseline's extend_to_table)
     bg_thickness_m: float = 0.008  # the background GRAF is a slab of this half-thickness around the plane
     so3_level_train: int = 1  # HEALPix SO(3) grid level in training (576 rotations)
@@ -158,7 +159,8 @@ class DreamUp3DConfig:
 ARCH_SECTIONS = ("backbone", "segmentation", "object")
 ARCH_EXEMPT = {("object", "shape_completion"), ("object", "drop_observed"), ("object", "so3_level_infer"),
                ("object", "voxels_infer"), ("object", "occupancy_threshold"), ("object", "box_on_table"), ("object", "completion_max_dist_m"),
-               ("object", "box_refine_steps"), ("segmentation", "min_points")}
+               ("object", "box_refine_steps"), ("object", "box_beta"),
+               ("object", "completion_seeds"), ("segmentation", "min_points")}
 
 
 def _cpu() -> DreamUp3DConfig:

@@ -190,8 +190,14 @@ class DreamUp3D(nn.Module):
     @torch.no_grad()
     def fit_poses(self, batch: Batch, members: torch.Tensor, seeds: torch.Tensor, shape_logits: torch.Tensor | None,
                   level: int, refine: int, drop_observed: float = 0.0, rng: np.random.Generator | None = None,
-                  reference: np.ndarray | None = None) -> SlotPoses:
-        """Minimum-volume boxes of the observed (and completion) points of every slot."""
+                  reference: np.ndarray | None = None,
+                  extra_completions: list[tuple[torch.Tensor, torch.Tensor]] | None = None) -> SlotPoses:
+        """Minimum-volume boxes of the observed (and completion) points of every slot.
+
+        extra_completions: further (shape logits (B, S, V), seeds (B, S)) whose voxel grids are
+        centred on other member points; their occupied voxels join the cloud (a denser completion
+        than one S^3 grid, see ObjectConfig.completion_seeds).
+        """
         ob, sg = self.cfg.object, self.cfg.segmentation
         rng = rng if rng is not None else np.random.default_rng(0)
         B, S, N = members.shape
@@ -206,12 +212,18 @@ class DreamUp3D(nn.Module):
         comp_ok = None
         if shape_logits is not None:
             half = ob.box_size_m / 2.0
-            vox = seed_pos[:, :, None] + self.grid().cpu().numpy()[None, None] * half  # (B, S, V, 3)
-            occ = occupancy(shape_logits).cpu().numpy() > ob.occupancy_threshold
-            above = vox[..., 2] > 0.005
-            free = free_space(torch.as_tensor(vox.reshape(B, -1, 3), dtype=torch.float32), self._first_view(batch.views))
-            free = free.cpu().numpy().reshape(B, S, -1)
-            comp_ok = occ & above & ~free
+            grid = self.grid().cpu().numpy()[None, None] * half
+            vox_l, ok_l = [], []
+            for logits_j, seeds_j in [(shape_logits, seeds)] + list(extra_completions or []):
+                sp = torch.gather(batch.points, 1, seeds_j[..., None].expand(-1, -1, 3)).cpu().numpy()
+                vox_j = sp[:, :, None] + grid  # (B, S, V, 3)
+                occ = occupancy(logits_j).cpu().numpy() > ob.occupancy_threshold
+                above = vox_j[..., 2] > 0.005
+                free = free_space(torch.as_tensor(vox_j.reshape(B, -1, 3), dtype=torch.float32), self._first_view(batch.views))
+                free = free.cpu().numpy().reshape(B, S, -1)
+                vox_l.append(vox_j)
+                ok_l.append(occ & above & ~free)
+            vox, comp_ok = np.concatenate(vox_l, 2), np.concatenate(ok_l, 2)
         for b in range(B):
             for s in range(S):
                 if not valid[b, s]:
@@ -236,6 +248,30 @@ class DreamUp3D(nn.Module):
                 fit = min_volume_box(cloud, level=level, beta=ob.box_beta, reference=ref, refine_steps=refine, rng=rng)
                 R[b, s], T[b, s], size[b, s] = fit.R, fit.center, fit.size
         return SlotPoses(valid=valid, R=R, T=T, size=size, seed_pos=seed_pos, n_comp=n_comp)
+
+    @staticmethod
+    def alternative_seeds(batch: Batch, members: torch.Tensor, seeds: torch.Tensor, n: int) -> list[torch.Tensor]:
+        """n further seeds (B, S) per slot, each a member point of the slot: first the member nearest
+        the slot's centroid, then the members farthest from the seeds so far (farthest-point order);
+        deterministic. Slots without members keep their seed. Each seed centres another S^3 voxel
+        grid (the shape-GRAF only knows its training voxels, so a denser grid is not an option),
+        so the union of their occupied voxels samples the completed shape more finely."""
+        pts = batch.points  # (B, N, 3)
+        chosen = [torch.gather(pts, 1, seeds[..., None].expand(-1, -1, 3))]  # (B, S, 3)
+        m = members.float()
+        centroid = torch.einsum("bsn,bnc->bsc", m, pts) / m.sum(-1, keepdim=True).clamp(min=1.0)
+        dc = torch.linalg.norm(pts[:, None] - centroid[:, :, None], dim=-1)
+        dc = torch.where(members, dc, torch.full_like(dc, float("inf")))
+        alt0 = torch.where(members.any(-1), dc.argmin(-1), seeds)
+        out = [alt0]
+        chosen.append(torch.gather(pts, 1, alt0[..., None].expand(-1, -1, 3)))
+        for _ in range(n - 1):
+            d = torch.stack([torch.linalg.norm(pts[:, None] - c[:, :, None], dim=-1) for c in chosen], 0).amin(0)  # (B, S, N)
+            d = torch.where(members, d, torch.full_like(d, -1.0))
+            alt = torch.where(members.any(-1), d.argmax(-1), seeds)
+            out.append(alt)
+            chosen.append(torch.gather(pts, 1, alt[..., None].expand(-1, -1, 3)))
+        return out
 
     @staticmethod
     def _first_view(views: Views) -> Views:
@@ -350,10 +386,14 @@ class DreamUp3D(nn.Module):
         w = masks[..., 1:S + 1].permute(0, 2, 1)
         members = self.slot_members(masks, active)
         shape_logits = None
+        extra = []
         if ob.shape_completion:
             shape_logits, _ = self.shape_completion(batch, feat, w, seeds)
+            if ob.completion_seeds > 1:
+                extra = [(self.shape_completion(batch, feat, w, alt)[0], alt)
+                         for alt in self.alternative_seeds(batch, members, seeds, ob.completion_seeds - 1)]
         poses = self.fit_poses(batch, members, seeds, shape_logits, ob.so3_level_infer, ob.box_refine_steps,
-                               drop_observed=ob.drop_observed, reference=reference)
+                               drop_observed=ob.drop_observed, reference=reference, extra_completions=extra)
         R = torch.as_tensor(poses.R, dtype=torch.float32)
         T = torch.as_tensor(poses.T, dtype=torch.float32)
         z_mu, _ = self.encode(self.obj_enc, self._canon(batch.points, T, R), batch, feat, w)
