@@ -257,3 +257,29 @@ def test_detections_not_resting_on_the_table_are_ignored():
     assert [o.id for o in objs] == ["1", "3"]  # the box floating 0.2 m up (the robot's hand) is dropped
     # the canonical yaw: along the longer footprint side (0.1 m along y turned by 0.3 rad)
     assert objs[0].extent[0] == pytest.approx(0.1) and objs[0].yaw == pytest.approx(0.3 + math.pi / 2 - math.pi)
+
+
+def test_an_unreachable_place_is_retried_at_the_other_symmetric_heading_then_via_the_buffer():
+    """An unreachable PLACE: the next attempt asks for goal yaw + the half turn after which a box
+    looks the same (no extra move); a second one goes through a buffer place first. An object
+    without such symmetry (period 2 pi) keeps its yaw."""
+    from rearrange_planner.policy import flip_period
+
+    e = np.eye(4)
+    current = [obj("a", 0.4, 0.1, yaw=0.0, latent=e[0], ext=(0.1, 0.05))]
+    goal = [obj("A", 0.6, -0.1, yaw=0.3, latent=e[0], ext=(0.1, 0.05))]
+    cfg = PlannerConfig(hand=NO_HAND, workspace=WS)
+    match = match_objects(current, goal, cfg.match)
+    state = PolicyState()
+    first = decide(current, goal, match, state, cfg)
+    assert first.kind is ActionKind.PLACE and first.place_yaw == pytest.approx(0.3)
+    state.record("A", ActionKind.PLACE, False, "unreachable", first.place_xy, cfg.max_retries)
+    second = decide(current, goal, match, state, cfg)
+    assert second.kind is ActionKind.PLACE and abs(abs(second.place_yaw - 0.3) - math.pi) < 1e-9
+    state.record("A", ActionKind.PLACE, False, "unreachable", second.place_xy, cfg.max_retries)
+    third = decide(current, goal, match, state, cfg)
+    assert third.kind is ActionKind.BUFFER and third.current == 0
+    # no half-turn symmetry: nothing to flip
+    assert flip_period(current[0], goal[0]) == pytest.approx(math.pi)
+    mug = obj("m", 0.4, 0.1, latent=e[1], period=2 * math.pi)
+    assert flip_period(mug, obj("M", 0.6, 0.1, latent=e[1], period=2 * math.pi)) == 0.0

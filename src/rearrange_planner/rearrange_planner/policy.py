@@ -49,27 +49,29 @@ def rectangles_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return True
 
 
-def aabb_radius_of(yaw: float, extent: np.ndarray) -> float:
-    """Half the diagonal of a footprint's world-axis-aligned box (conservative, as sim_bridge)."""
-    c, s_ = abs(math.cos(yaw)), abs(math.sin(yaw))
-    return 0.5 * float(np.hypot(c * extent[0] + s_ * extent[1], s_ * extent[0] + c * extent[1]))
+def footprint_radius(extent: np.ndarray) -> float:
+    """Half the diagonal of a footprint: the disc about its centre that holds it at any yaw. The
+    simulator spaces the objects of a scene by these discs (plus a gap), and its pick-and-place
+    refuses a target by them, so every layout it builds passes this test. (A world-axis-aligned
+    box's diagonal, used before, is up to 1.4 times larger for a long object at 45 degrees: goal
+    layouts the simulator had built were judged occupied and the planner got stuck.)"""
+    return 0.5 * float(np.hypot(extent[0], extent[1]))
 
 
-def aabb_radius(o: SceneObject) -> float:
-    return aabb_radius_of(o.yaw, o.extent)
+def footprint_radius_of(o: SceneObject) -> float:
+    return footprint_radius(o.extent)
 
 
 def footprints_overlap(xy_a: np.ndarray, yaw_a: float, ext_a: np.ndarray, xy_b: np.ndarray, yaw_b: float,
                        ext_b: np.ndarray, pad: float = 0.0, shape: str = "circle") -> bool:
     """Whether two footprints overlap (with ``pad`` of clearance around the first).
 
-    shape "circle": discs, the first of radius half its footprint diagonal, the second of half
-    the diagonal of its world-axis-aligned box (conservative; exactly the test the sim_bridge
-    pick-and-place uses to refuse an occupied target); "rectangle": oriented boxes (SAT).
+    shape "circle": discs of half the footprint diagonal (conservative at any yaw; exactly the test
+    the sim_bridge pick-and-place uses to refuse an occupied target); "rectangle": oriented boxes (SAT).
     """
     if shape == "circle":
         ra = 0.5 * float(np.hypot(ext_a[0], ext_a[1]))
-        rb = aabb_radius_of(yaw_b, ext_b)
+        rb = footprint_radius(ext_b)
         return float(np.linalg.norm(np.asarray(xy_a, float)[:2] - np.asarray(xy_b, float)[:2])) < ra + rb + pad
     return rectangles_overlap(rectangle_corners(xy_a, yaw_a, ext_a, pad), rectangle_corners(xy_b, yaw_b, ext_b))
 
@@ -115,7 +117,7 @@ def hand_blockers(moving: int, xy: np.ndarray, yaw: float, current: list[SceneOb
                 continue
             d = o.xy - np.asarray(xy, float)[:2]
             a, b = abs(float(d @ u)), abs(float(d @ v))
-            r = aabb_radius(o) + hand.margin
+            r = footprint_radius_of(o) + hand.margin
             top = float(o.position[2]) + o.height / 2
             if (top > tip_z and a < hand.fingers_half[0] + r and b < hand.fingers_half[1] + r) or (
                     top > tip_z + hand.hand_above_tips and a < hand.hand_half[0] + r and b < hand.hand_half[1] + r):
@@ -156,6 +158,15 @@ def place_yaw(current: SceneObject, goal: SceneObject) -> float:
     if period <= 0 or current.yaw_period <= 0:
         return current.yaw  # yaw does not matter: do not turn
     return current.yaw + wrap_angle(goal.yaw - current.yaw, period)
+
+
+def flip_period(current: SceneObject, goal: SceneObject) -> float:
+    """The half turn (or less) after which the object looks the same, or 0 when there is none
+    (no symmetry: 2 pi) or yaw does not matter (period 0)."""
+    period = goal.yaw_period if goal.yaw_period else current.yaw_period
+    if period <= 0 or current.yaw_period <= 0 or period > math.pi + 1e-9:
+        return 0.0
+    return period
 
 
 def at_goal(current: SceneObject, goal: SceneObject, tol: ToleranceConfig) -> bool:
@@ -228,8 +239,12 @@ class PolicyState:
     failed_buffer_places: buffer places that failed (unreachable) per key.
     clear_around: keys whose last attempt collided (the arm or the held object hit a neighbour):
         the next attempt first moves the nearest neighbour to the buffer.
-    via_buffer: keys whose last PLACE was unreachable: the next attempt goes through a buffer
-        place first (another start pose and wrist turn).
+    via_buffer: keys whose PLACE was unreachable a second time in a row: the next attempt goes
+        through a buffer place first (another start pose and wrist turn).
+    yaw_flipped: keys whose next PLACE asks for the goal yaw plus the object's symmetry period
+        (a box put down after a half turn looks the same): set by an unreachable PLACE, as the
+        wrist may reach the other heading; toggled by each further one.
+    unreachable: unreachable PLACE attempts per key.
     """
 
     failures: dict[str, int] = field(default_factory=dict)
@@ -239,6 +254,8 @@ class PolicyState:
     failed_buffer_places: dict[str, list[np.ndarray]] = field(default_factory=dict)
     clear_around: set[str] = field(default_factory=set)
     via_buffer: set[str] = field(default_factory=set)
+    yaw_flipped: set[str] = field(default_factory=set)
+    unreachable: dict[str, int] = field(default_factory=dict)
 
     def record(self, key: str, kind: ActionKind, success: bool, failure: str, place_xy: np.ndarray | None,
                max_retries: int) -> bool:
@@ -253,7 +270,10 @@ class PolicyState:
         if failure in RECOVER_BY_CLEARING:
             self.clear_around.add(key)
         elif failure in RECOVER_VIA_BUFFER and kind is ActionKind.PLACE:
-            self.via_buffer.add(key)
+            n = self.unreachable[key] = self.unreachable.get(key, 0) + 1
+            self.yaw_flipped ^= {key}  # try the other symmetric heading first (no extra move) ...
+            if n % 2 == 0:
+                self.via_buffer.add(key)  # ... then another start pose
         if failure in NO_RETRY or self.failures[key] > max_retries:
             self.given_up.add(key)
             return True
@@ -332,6 +352,8 @@ def decide(
             if act is not None:
                 return act
         yaw = place_yaw(current[m.current], g)
+        if key in state.yaw_flipped:
+            yaw = wrap_angle(yaw + flip_period(current[m.current], g))
         blk = sorted(set(place_blockers(m.current, g.xy, yaw, current, config))
                      | set(pick_blockers(m.current, current, config)))
         if not blk:

@@ -321,8 +321,12 @@ def pick_place(wc: Workcell, name: str | None, place_xy, place_yaw: float, *, pi
             if other.name == name:
                 continue
             Ro = quaternion_to_matrix(other.pose.quaternion)
-            ext = np.abs(Ro) @ other.size  # world AABB extents
-            others.append((other.pose.position[:2], 0.5 * float(np.hypot(ext[0], ext[1])), other.pose.position[2] + ext[2] / 2))
+            ext = np.abs(Ro) @ other.size  # world AABB extents (for the top)
+            o_up = int(np.argmax(np.abs(Ro[2, :])))  # the body axis nearest world z
+            foot = [float(other.size[i]) for i in range(3) if i != o_up]
+            # footprint disc: half the footprint diagonal holds the object at any yaw, as the scene
+            # builder spaces objects (a world-AABB radius refused targets in layouts it had built)
+            others.append((other.pose.position[:2], 0.5 * float(np.hypot(*foot)), other.pose.position[2] + ext[2] / 2))
         # target must be free: no other object's footprint overlapping ours
         r_obj = 0.5 * float(np.hypot(*[obj.size[i] for i in range(3) if i != up]))
         for (o_xy, r_o, _), other in zip(others, [o for o in wc.objects() if o.name != name]):
