@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 
 import numpy as np
@@ -26,6 +27,8 @@ from workcell.errors import WorkcellError
 from workcell.ros.conversions import detection3d_array_to_objects, image_to_mask, image_to_numpy, stamp_to_ns
 from workcell.ros.qos import reliable_qos, sensor_qos
 
+FRAME_BUFFER = 48  # camera frames kept by stamp (640x480: about 60 MB with the ground-truth masks)
+
 
 class StackClient:
     """Client node of sim_bridge + rearrange_planner, spun in a background thread.
@@ -40,6 +43,10 @@ class StackClient:
         self.action = ActionClient(self.node, Rearrange, C.ACTION_REARRANGE)
         self.latest: dict[str, object] = {}
         self.history: dict[str, list[tuple[float, object]]] = {}  # the planner's outputs, all of them
+        # the last FRAME_BUFFER camera / ground-truth mask messages by header stamp (about 3-5 s):
+        # figures show the very frame a perception output was computed from
+        self.frames: dict[str, OrderedDict[int, object]] = {C.TOPIC_COLOR_IMAGE: OrderedDict(),
+                                                            C.TOPIC_GT_INSTANCE_MASK: OrderedDict()}
         self._lock = threading.Lock()
         from rearrange_planner.node import TOPIC_MASK, TOPIC_OBJECTS
 
@@ -57,6 +64,11 @@ class StackClient:
             self.latest[topic] = (time.monotonic(), msg)
             if topic.startswith("/rearrange_planner/"):
                 self.history.setdefault(topic, []).append((time.monotonic(), msg))
+            buf = self.frames.get(topic)
+            if buf is not None:
+                buf[stamp_to_ns(msg.header.stamp)] = msg  # type: ignore[attr-defined]
+                while len(buf) > FRAME_BUFFER:
+                    buf.popitem(last=False)
 
     def __enter__(self) -> StackClient:
         return self
@@ -150,6 +162,19 @@ class StackClient:
         return {"rgb": np.ascontiguousarray(rgb), "gt_mask": gt_mask,
                 "gt": {o.id: o for o in gt}}
 
+    def frame_at(self, stamp_ns: int, wait_s: float = 2.0) -> dict | None:
+        """The colour image and ground-truth mask stamped ``stamp_ns`` if still buffered (None if not)."""
+        deadline = time.monotonic() + wait_s
+        while True:
+            with self._lock:
+                rgb = self.frames[C.TOPIC_COLOR_IMAGE].get(stamp_ns)
+                gt = self.frames[C.TOPIC_GT_INSTANCE_MASK].get(stamp_ns)
+            if rgb is not None and gt is not None:
+                return {"rgb": np.ascontiguousarray(image_to_numpy(rgb)), "gt_mask": image_to_mask(gt), "stamp_ns": stamp_ns}
+            if time.monotonic() > deadline:
+                return None
+            time.sleep(0.05)
+
     def planner_view(self, after: float = 0.0, first: bool = False, stamp_ns: int | None = None,
                      wait_s: float = 3.0) -> dict:
         """The planner's published perception (objects and instance mask) received after ``after``
@@ -177,7 +202,7 @@ class StackClient:
 
         objs, mask = pick(TOPIC_OBJECTS), pick(TOPIC_MASK)
         return {"objects": detection3d_array_to_objects(objs) if objs else [],
-                "mask": image_to_mask(mask) if mask else None}
+                "mask": image_to_mask(mask) if mask else None, "stamp_ns": st(mask) if mask else None}
 
 
 def init_ros() -> bool:

@@ -158,6 +158,7 @@ def run(args: argparse.Namespace) -> int:
                 from workcell.ros.conversions import stamp_to_ns
 
                 goal_view = client.planner_view(after=t_goal, stamp_ns=stamp_to_ns(g.stamp))
+                goal_snap.update(client.frame_at(stamp_to_ns(g.stamp)) or {})  # the image the goal was parsed from
                 note(f"      {g.message}")
                 say(f"\n[4/6] shuffling: the simulator rebuilds the scene with the same objects in new places "
                     f"(layout seed {start_seed}) ...")
@@ -167,8 +168,13 @@ def run(args: argparse.Namespace) -> int:
                     "latents,\n      and moves one object with the pick-and-place action (or clears a blocker to the "
                     "table edge)")
                 t_run = time.monotonic()
+                start_frame: dict = {}
 
                 def on_fb(f) -> None:  # noqa: ANN001
+                    if not start_frame:  # the first perception of the run precedes the first feedback
+                        v = client.planner_view(after=t_run, first=True, wait_s=0.0)
+                        if v["stamp_ns"] is not None:
+                            start_frame.update(client.frame_at(v["stamp_ns"], wait_s=0.0) or {"missing": True})
                     if f.phase == "moving":
                         say(f"      step {f.step}/{f.max_steps}: moving object {f.object_id} ...")
                     else:
@@ -182,6 +188,10 @@ def run(args: argparse.Namespace) -> int:
                 start_view = client.planner_view(after=t_run, first=True)
                 final_view = client.planner_view(after=t_run)
                 final_snap = client.snapshot()
+                if final_view["stamp_ns"] is not None:
+                    final_snap.update(client.frame_at(final_view["stamp_ns"], wait_s=0.5) or {})
+                if start_view["stamp_ns"] is not None and start_frame.get("stamp_ns") == start_view["stamp_ns"]:
+                    start_snap.update(start_frame)  # the image of the planner's first perception
                 note(f"      planner: {result.status} ({result.message}) after {result.steps} pick-and-place attempts")
         finally:
             say("\n[6/6] stopping the processes (the recorder closes the bag) ...")
