@@ -153,6 +153,22 @@ def test_node_turns_sim_frames_into_detections_over_dds() -> None:
                 if spin_until(lambda: after in got["obj"], 20):
                     break
             assert after in got["obj"], session.tail()
+            # the reset service forgets ids; start-only parameters are refused, not silently ignored
+            from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+            from rcl_interfaces.srv import SetParameters
+            from std_srvs.srv import Trigger
+
+            def call(cli, req):
+                assert cli.wait_for_service(timeout_sec=20), cli.srv_name
+                fut = cli.call_async(req)
+                assert spin_until(fut.done, 20), cli.srv_name
+                return fut.result()
+
+            assert call(node.create_client(Trigger, "/perception/reset"), Trigger.Request()).success
+            req = SetParameters.Request(parameters=[Parameter(name="world_frame", value=ParameterValue(
+                type=ParameterType.PARAMETER_STRING, string_value="elsewhere"))])
+            res = call(node.create_client(SetParameters, "/dreamup3d_perception/set_parameters"), req).results[0]
+            assert not res.successful and "read-only" in res.reason, res
             assert session.proc.poll() is None
         finally:
             # destroy the node before the context: a live participant would keep its publishers on

@@ -8,6 +8,8 @@ Publishes: /perception/instance_mask (16UC1, header of the colour image), /perce
 /perception/latents (ObjectLatents z_k), /perception/markers, /tf (object_<id>), /diagnostics.
 Only the latest frame is processed (a worker thread; frames arriving while busy replace the pending
 one and are counted as drops). Bad input is logged, counted on /diagnostics, and the node keeps running.
+Services: /perception/reset (std_srvs/Trigger): forget the object ids and IC-SBP seeds of earlier
+frames (call it on a scene reset). Only camera_frame and tf_timeout_s may change after start.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import time
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
+from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 from vision_msgs.msg import Detection3DArray, LabelInfo
 from visualization_msgs.msg import MarkerArray
@@ -54,11 +57,16 @@ from workcell.ros.qos import describe_qos, latched_qos, reliable_qos, sensor_qos
 from workcell.ros.sync import StampSynchronizer
 from workcell.ros.tf_buffer import TfBuffer, TfListener
 
+# parameters that take effect at start only (changing them later is refused, not silently ignored)
+READ_ONLY = ("checkpoint", "mode", "n_points", "k_slots", "world_frame", "color_topic", "depth_topic",
+             "camera_info_topic", "namespace", "input_reliable", "publish_tf", "threads")
+
 
 class PerceptionNode(Node):
     """Runs the DreamUp3D (or ObPose) pipeline on the camera stream. ``pipeline`` may be injected (tests)."""
 
     def __init__(self, pipeline=None, **kwargs) -> None:  # noqa: ANN001, ANN003
+        self._model_lock = threading.Lock()  # the worker's inference vs the reset service
         super().__init__("dreamup3d_perception", **kwargs)
         P = ParameterDescriptor
         self.declare_parameter("checkpoint", "", P(description="model.pt or its directory; empty = models/dreamup3d_cpu"))
@@ -108,6 +116,7 @@ class PerceptionNode(Node):
         self.create_subscription(Image, color_topic, lambda m: self._on_msg(0, m), in_qos)
         self.create_subscription(Image, depth_topic, lambda m: self._on_msg(1, m), in_qos)
         self.create_subscription(CameraInfo, str(gp("camera_info_topic")), self._on_info, in_qos)
+        self.create_service(Trigger, ns_topic(ns, "reset"), self._on_reset)
         attach_diagnostics(self, self.stats)
         self._pending: tuple[Image, Image, CameraInfo | None] | None = None
         self._cv = threading.Condition()
@@ -128,10 +137,19 @@ class PerceptionNode(Node):
                 return SetParametersResult(successful=False, reason=f"{p.name} must be >= 0")
             if p.name == "tf_timeout_s" and float(p.value) <= 0:
                 return SetParametersResult(successful=False, reason="tf_timeout_s must be > 0")
-            if hasattr(self, "pipeline") and p.name in ("checkpoint", "mode", "n_points", "k_slots", "color_topic",
-                                                         "depth_topic", "camera_info_topic", "namespace"):
+            if hasattr(self, "pipeline") and p.name in READ_ONLY:
                 return SetParametersResult(successful=False, reason=f"{p.name} is read-only after start")
         return SetParametersResult(successful=True)
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Forget the object ids and IC-SBP seeds of earlier frames (call it on a scene reset)."""
+        with self._model_lock:
+            self.pipeline.reset()
+            self.last_labels = None
+        response.success = True
+        response.message = "dreamup3d object ids and seeds reset"
+        self.get_logger().info("reset requested: object ids and seeds cleared")
+        return response
 
     # --- input ------------------------------------------------------------------------------------
     def _on_info(self, msg: CameraInfo) -> None:
@@ -180,7 +198,8 @@ class PerceptionNode(Node):
         except WorkcellError as exc:
             raise InputError(f"no transform {self.world} <- {cam_frame}: {exc}") from exc
         frame = rgbd_from_msgs(color, depth, info, T_world_camera=T_wc)
-        scene = self.pipeline.process(frame)
+        with self._model_lock:
+            scene = self.pipeline.process(frame)
         fid = color.header.frame_id
         self.pub_mask.publish(mask_to_image(scene.instance_mask, stamp, fid))
         labels = tuple(o.mask_id for o in scene.objects)

@@ -202,7 +202,9 @@ def replay(bag_path: str | os.PathLike[str], config: ReplayConfig) -> ReplayRepo
                 emit(ns_topic(ns, REL_MARKERS), conv.scene_to_markers(scene, parent, stamp), log_ns)
                 emit(
                     ns_topic(ns, REL_LABEL_INFO),
-                    conv.label_info({o.mask_id: o.id for o in scene.objects}, stamp, header.frame_id),
+                    # the names the live nodes publish: object_<id> (dreamup3d), track_<id> (apex)
+                    conv.label_info({o.mask_id: f"{'track' if apex else 'object'}_{o.id}" for o in scene.objects},
+                                    stamp, header.frame_id),
                     log_ns,
                 )
                 tfm = conv.scene_to_tf(scene, parent, stamp)
