@@ -219,3 +219,60 @@ def test_train_command_runs_and_resumes(tmp_path):
     assert any('"val"' in line for line in lines)
     load_model(out / "best.pt", preset="test")
     assert math.isfinite(float(ck["best"]))
+
+
+def _filter_inputs(model, B=1):
+    """Hand-made candidates for ``Apex._next_state``: P propagated + D discovered, all present (q = 0.9)."""
+    cfg = model.cfg
+    P, D, Dw, R = cfg.max_objects, cfg.num_cells, cfg.z_what_dim, cfg.rnn_hidden
+    K1 = P + D
+    S = cfg.image_size
+    state = model.init_state(B)
+    state.ids[:] = torch.arange(1, P + 1)
+    state.next_id[:] = P + 1
+    q_p = torch.full((B * P,), 0.9)
+    q_d = torch.full((B, D), 0.9)
+    box_p = torch.zeros(B, P, 4) + 0.2
+    box_d = torch.zeros(B, D, 4) + 0.2
+    z_pres = torch.ones(B, K1)
+    h = torch.zeros(B * P, R)
+    args = (torch.zeros(B, 3, S, S), state, state.lstm, q_p, q_d, box_p, box_d, torch.zeros(B * P, Dw),
+            torch.zeros(B * D, Dw), z_pres, h, h, h, torch.zeros(B * D, R))
+    return args, K1
+
+
+def test_object_filtering_by_mask_mass():
+    """filter_min_mass: a present slot whose mask explains no pixel is dropped (no id, not carried); the
+    carried slots are the present ones explaining the most pixels; 0 keeps the presence-only filter."""
+    cfg = get_preset("test", filter_min_mass=3.0)
+    P, D = cfg.max_objects, cfg.num_cells
+    model = Apex(cfg)
+    args, K1 = _filter_inputs(model)
+    owned = torch.zeros(1, K1)
+    owned[0, 0] = 10.0  # propagated slot 0 holds the majority in 10 pixels; the other propagated slots in none
+    owned[0, P + 1] = 20.0  # one discovery in 20 pixels
+    new_state, ids, _, _, _ = model._next_state(*args, owned)
+    assert ids[0, 0] == 1 and (ids[0, 1:P] == -1).all()  # the empty propagated slots lose their ids
+    assert ids[0, P + 1] == P + 1 and (ids[0, P:][torch.arange(D) != 1] == -1).all()  # one new track
+    assert new_state.pres[0, :2].tolist() == [1.0, 1.0] and (new_state.pres[0, 2:] == 0).all()
+    assert new_state.ids[0, :2].tolist() == [P + 1, 1]  # ranked by the pixels they explain
+    # presence alone (the first checkpoint's filter): every present candidate gets an id / a slot
+    model0 = Apex(get_preset("test"))
+    args0, _ = _filter_inputs(model0)
+    _, ids0, _, _, _ = model0._next_state(*args0, owned)
+    assert (ids0[0] > 0).all()
+
+
+def test_config_overrides_and_background_resolution():
+    from apex_tracker.train import _parse_set
+
+    o = _parse_set(["max_scale=0.5", "bg_mod_size=4", "bf16=false", "enc_channels=8,16,16", "filter_min_mass=4"])
+    assert o == {"max_scale": 0.5, "bg_mod_size": 4, "bf16": False, "enc_channels": (8, 16, 16), "filter_min_mass": 4.0}
+    with pytest.raises(ConfigError):
+        _parse_set(["no_such_field=1"])
+    with pytest.raises(ConfigError):
+        get_preset("test", bg_mod_size=6)
+    cfg = get_preset("test", bg_mod_size=4)
+    model = Apex(cfg)
+    assert model.background.decode(torch.zeros(2, cfg.z_bg_dim)).shape == (2, 3, cfg.image_size, cfg.image_size)
+    assert torch.isfinite(model(_video(cfg, 1, 2))["loss"])

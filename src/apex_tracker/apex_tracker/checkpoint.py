@@ -34,7 +34,7 @@ def load_model(path: Path | str, preset: str | None = None) -> Apex:
         if preset not in PRESETS:
             raise CheckpointError(f"{path}: unknown preset {preset!r}")
         want = PRESETS[preset]
-        arch = ("image_size", "enc_channels", "feat_channels", "grid", "max_objects", "z_what_dim", "z_bg_dim", "rnn_hidden", "feat_glimpse", "obj_glimpse", "ablation")
+        arch = ("image_size", "enc_channels", "feat_channels", "grid", "max_objects", "z_what_dim", "z_bg_dim", "rnn_hidden", "feat_glimpse", "obj_glimpse", "bg_mod_size", "ablation")
         diff = [k for k in arch if getattr(want, k) != getattr(cfg, k)]
         if diff:
             raise CheckpointError(f"{path}: trained with another config than preset {preset!r} (differs in {diff})")

@@ -36,11 +36,21 @@ class ApexConfig:
     max_shift: float = 0.25  # propagated box centre moves at most this (normalised [-1,1] units) per frame
     # --- generative model ---
     mask_c: float = 5.0  # c of eq. 4.7: mask logits in [-c, c]
+    # initial bias of the decoder's mask output before c tanh(.) (eq. 4.7); negative: a newly present slot
+    # starts with a faint mask (softplus(alpha) small) instead of taking ~60 % of every pixel in its box
+    mask_bias_init: float = 0.0
     sigma_fg: float = 0.1
     sigma_bg: float = 0.04
     pres_prior_disc: float = 0.1  # Bernoulli prior of a discovered object's presence
     pres_prior_prop: float = 0.95  # Bernoulli prior that a present object stays present
     pres_threshold: float = 0.5  # object filtering: slots below this are dropped
+    # object filtering by mask mass (training and inference): a candidate counts as present (track id, carried
+    # to the next frame) only if its mask m_k exceeds 1/2 (the majority of the mixture weight) in at least this
+    # many pixels; the P carried slots are the present ones with the most such pixels. 0 = by presence alone,
+    # the P most present carried (the first checkpoint)
+    filter_min_mass: float = 0.0
+    # side (cells) of the background's low-resolution modulation image; 0 = H/4 (the first checkpoint)
+    bg_mod_size: int = 0
     inclusive_kl: bool = False  # True: KL(p || q) for z_what / z_where as the thesis (sec. 4.3.4); see docs/apex.md
     # --- ablations (thesis Table 4.3) ---
     ablation: str = "none"  # one of ABLATIONS
@@ -70,6 +80,11 @@ class ApexConfig:
         return self.image_size // 4
 
     @property
+    def bg_mod(self) -> int:
+        """Side of the background modulation image (bg_mod_size, or H/4 when 0)."""
+        return self.bg_mod_size or self.feat_size
+
+    @property
     def image_stn(self) -> bool:
         return self.ablation == "image_stn"
 
@@ -94,6 +109,10 @@ class ApexConfig:
             raise ConfigError("need 0 < min_scale < max_scale <= 1")
         if self.grid < 1 or self.max_objects < 1:
             raise ConfigError("grid and max_objects must be >= 1")
+        if self.bg_mod_size and (self.bg_mod_size < 4 or self.bg_mod_size & (self.bg_mod_size - 1) or self.bg_mod_size > self.feat_size):
+            raise ConfigError(f"bg_mod_size must be 0 or a power of two in [4, image_size/4], got {self.bg_mod_size}")
+        if self.filter_min_mass < 0:
+            raise ConfigError("filter_min_mass must be >= 0")
         return self
 
     def to_dict(self) -> dict[str, Any]:
@@ -114,8 +133,21 @@ class ApexConfig:
 
 
 PRESETS: dict[str, ApexConfig] = {
-    # 64x64; measured: 5,000 iterations in 63 min on one shared CPU core with jemalloc (docs/apex.md, Results)
-    "cpu": ApexConfig(lr=4e-4, seq_len=5, iterations=5000, tau_anneal=2000, val_every=250, val_videos=20),
+    # 64x64; measured: 5,000 iterations in 63 min on one shared CPU core with jemalloc (docs/apex.md, Results).
+    # Session 3 (docs/apex.md, "Session 3 experiments"): boxes at most half the image side, faint initial masks,
+    # object filtering by mask mass, a sparser discovery prior
+    "cpu": ApexConfig(
+        lr=4e-4,
+        seq_len=5,
+        iterations=5000,
+        tau_anneal=2000,
+        val_every=250,
+        val_videos=20,
+        max_scale=0.5,
+        mask_bias_init=-0.5,
+        filter_min_mass=4.0,
+        pres_prior_disc=0.01,
+    ),
     # the thesis's setting at 128x128 (batch 4, 4e4 iterations, lr 1e-4, full 20-frame sequences);
     # defined but never trained here (no accelerator was lent to this work)
     "gpu": ApexConfig(

@@ -187,6 +187,9 @@ class PatchDecoder(nn.Module):
             conv(32, 16),
             nn.Conv2d(16, 4, 3, 1, 1),
         )
+        if cfg.mask_bias_init:
+            with torch.no_grad():
+                self.net[-1].bias[3].fill_(cfg.mask_bias_init)
 
     def forward(self, z: Tensor) -> tuple[Tensor, Tensor]:
         y = self.net(self.fc(z).view(-1, 64, self.g0, self.g0)).float()
@@ -211,7 +214,7 @@ class BackgroundVAE(nn.Module):
         self.enc = nn.Sequential(*enc)
         self.enc_fc = nn.Linear(32 * 16, 2 * cfg.z_bg_dim)
         self.dec_fc = nn.Linear(cfg.z_bg_dim, 32 * 16)
-        n_up = int(math.log2(S // 16))  # 4x4 -> H/4
+        n_up = int(math.log2(cfg.bg_mod // 4))  # 4x4 -> bg_mod x bg_mod (H/4 by default)
         dec: list[nn.Module] = []
         for _ in range(n_up):
             dec += [nn.Upsample(scale_factor=2.0), conv(32, 32)]
@@ -464,8 +467,9 @@ class Apex(nn.Module):
             masks, recon, loglik, kl, entropy = self._loss_terms(
                 x, m_bg, masks_fg, m_fg, canv, z_pres_p, z_pres_d, q_keep, q_d, pres_prev, kl_prop_cont, kl_disc_cont
             )
+        owned = (masks_fg.detach() > 0.5).float().sum((2, 3))  # (B, K1) pixels where m_k holds the majority
         out_state_and_output = self._next_state(
-            x, state, lstm, q_p, q_d, box_p, box_d, z_what_p, z_what_d, z_pres, h_where, h_what, h_pres, h_what_d
+            x, state, lstm, q_p, q_d, box_p, box_d, z_what_p, z_what_d, z_pres, h_where, h_what, h_pres, h_what_d, owned
         )
         new_state, ids_all, q_all, box_all, zwhat_all = out_state_and_output
         out = FrameOutput(
@@ -525,9 +529,17 @@ class Apex(nn.Module):
         return masks, recon, loglik, kl, entropy
 
     def _next_state(
-        self, x, state, lstm, q_p, q_d, box_p, box_d, z_what_p, z_what_d, z_pres, h_where, h_what, h_pres, h_what_d
+        self, x, state, lstm, q_p, q_d, box_p, box_d, z_what_p, z_what_d, z_pres, h_where, h_what, h_pres, h_what_d, owned
     ):  # noqa: ANN001, ANN202
-        """Track ids of present candidates, object filtering (presence threshold) and the top-P slots kept."""
+        """Track ids of present candidates, object filtering and the P slots kept.
+
+        Filtering (thesis sec. 4.3.3): a candidate is present when q(z_pres) > pres_threshold; with
+        ``filter_min_mass`` > 0 also only if it holds the majority of the mixture weight (m_k > 1/2) in at least
+        ``filter_min_mass`` pixels (``owned``, B x K1): a present slot with an empty mask explains nothing and is
+        dropped, in training and at inference. The P kept slots are then the present ones owning the most
+        pixels, so an empty propagated slot gives its place to a discovery that explains pixels.
+        ``filter_min_mass`` = 0: presence alone, the P most present kept (the first checkpoint).
+        """
         cfg = self.cfg
         B = x.shape[0]
         P, D, Dw, R = cfg.max_objects, cfg.num_cells, cfg.z_what_dim, cfg.rnn_hidden
@@ -536,6 +548,8 @@ class Apex(nn.Module):
         box_all = torch.cat([box_p, box_d], 1)
         zwhat_all = torch.cat([z_what_p.view(B, P, Dw), z_what_d.view(B, D, Dw)], 1)
         present = q_all > cfg.pres_threshold
+        if cfg.filter_min_mass > 0:
+            present = present & (owned >= cfg.filter_min_mass)
         ids_all = torch.cat([state.ids, torch.full((B, D), -1, dtype=torch.long, device=x.device)], 1)
         new = present.clone()
         new[:, :P] = False
@@ -543,7 +557,11 @@ class Apex(nn.Module):
         ids_all = torch.where(new, state.next_id[:, None] + new_rank, ids_all)
         ids_all = torch.where(present, ids_all, torch.full_like(ids_all, -1))
         next_id = state.next_id + new.long().sum(1)
-        keep = torch.topk(q_all, P, dim=1).indices  # (B, P)
+        if cfg.filter_min_mass > 0:  # present slots first, by mask mass; the rest (carried as free) by presence
+            rank = torch.where(present, 2.0 + owned, q_all)
+        else:
+            rank = q_all
+        keep = torch.topk(rank, P, dim=1).indices  # (B, P)
 
         def take(t: Tensor) -> Tensor:
             idx = keep.view(B, P, *([1] * (t.dim() - 2))).expand(B, P, *t.shape[2:])

@@ -12,19 +12,21 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
 from apex_tracker.checkpoint import save_model
-from apex_tracker.config import ABLATIONS, PRESETS, get_preset
+from apex_tracker.config import ABLATIONS, PRESETS, ApexConfig, get_preset
 from apex_tracker.data import Video, VideoFolder, sample_clips, synthetic_video
 from apex_tracker.evaluate import score_videos
 from apex_tracker.figures import video_figure
 from apex_tracker.model import Apex
-from workcell.errors import CheckpointError, DatasetError
+from workcell.errors import CheckpointError, ConfigError, DatasetError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -40,7 +42,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ablation", choices=ABLATIONS, default=None, help="thesis Table 4.3 ablation")
     p.add_argument("--seed", type=int, default=None, help="override the preset's seed")
     p.add_argument("--lr", type=float, default=None, help="override the preset's learning rate")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override any ApexConfig field (repeatable), e.g. --set max_scale=0.5"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _parse_set(items: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` strings -> typed ApexConfig overrides (the field's type decides the parsing)."""
+    types = {f.name: type(getattr(ApexConfig(), f.name)) for f in fields(ApexConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, val = item.partition("=")
+        if not sep or key not in types:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE with KEY an ApexConfig field")
+        t = types[key]
+        if t is bool:
+            out[key] = val.lower() in ("1", "true", "yes", "on")
+        elif t is tuple:
+            out[key] = tuple(int(v) for v in val.split(","))
+        else:
+            out[key] = t(val)
+    return out
 
 
 def _overrides(args: argparse.Namespace) -> dict:
@@ -48,6 +71,7 @@ def _overrides(args: argparse.Namespace) -> dict:
     for k in ("iterations", "threads", "ablation", "seed", "lr"):
         if getattr(args, k) is not None:
             o[k] = getattr(args, k)
+    o.update(_parse_set(getattr(args, "set", None) or []))
     return o
 
 
