@@ -283,3 +283,15 @@ def test_an_unreachable_place_is_retried_at_the_other_symmetric_heading_then_via
     assert flip_period(current[0], goal[0]) == pytest.approx(math.pi)
     mug = obj("m", 0.4, 0.1, latent=e[1], period=2 * math.pi)
     assert flip_period(mug, obj("M", 0.6, 0.1, latent=e[1], period=2 * math.pi)) == 0.0
+
+
+def test_a_grasp_width_just_above_the_gripper_limit_is_sent_at_the_limit():
+    from rearrange_planner.core import grasp_size
+
+    hand = HandConfig()
+    just = obj("a", 0.4, 0.1, ext=(0.10, 0.085))
+    np.testing.assert_allclose(grasp_size(just, hand), [0.10, hand.max_grasp_width_m, 0.1])
+    fine = obj("b", 0.4, 0.1, ext=(0.10, 0.05))
+    np.testing.assert_allclose(grasp_size(fine, hand), [0.10, 0.05, 0.1])
+    wide = obj("c", 0.4, 0.1, ext=(0.16, 0.15))  # a bowl: refused by the robot, as it should be
+    np.testing.assert_allclose(grasp_size(wide, hand), [0.16, 0.15, 0.1])

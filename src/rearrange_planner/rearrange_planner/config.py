@@ -112,9 +112,17 @@ class HandConfig:
     +-0.04 m from 0.047 m above the tips) and its grasp depth (tips 0.035 m below the object
     top, at most 60 % of its height). An object in that volume blocks the pick or the place.
     enabled: False to check footprints only.
+    max_grasp_width_m / grasp_width_slack_m: a perceived footprint narrower side between the two
+        (0.076 m and 0.076 + 0.03 m) is sent to the robot as 0.076 m, so that the grasp is tried:
+        a box from one view is an estimate (DreamUp3D's is about 2 cm too wide on the 5 cm side of
+        the potted meat can: its completion voxels are 3.5 cm apart), the gripper opens fully
+        anyway, and the robot checks the grasp by finger contact. Wider estimates are sent as they
+        are (the robot refuses them: too wide for the gripper).
     """
 
     enabled: bool = True
+    max_grasp_width_m: float = 0.076  # sim_bridge's MAX_GRASP_WIDTH (the Panda opens to 0.08 m)
+    grasp_width_slack_m: float = 0.03
     fingers_half: tuple[float, float] = (0.06, 0.015)
     hand_half: tuple[float, float] = (0.11, 0.04)
     hand_above_tips: float = 0.047

@@ -19,7 +19,7 @@ from typing import Protocol
 
 import numpy as np
 
-from rearrange_planner.config import PlannerConfig
+from rearrange_planner.config import HandConfig, PlannerConfig
 from rearrange_planner.matching import match_objects
 from rearrange_planner.policy import PolicyState, decide, object_key, placed_goals
 from rearrange_planner.records import (
@@ -94,6 +94,16 @@ class PipelinePerception:
         return self.perceive_frame(self.frames())
 
 
+def grasp_size(obj: SceneObject, hand: HandConfig) -> np.ndarray:
+    """The box size sent with a pick: the perceived one, with a narrower footprint side just above the
+    gripper's limit (within ``hand.grasp_width_slack_m``) brought down to the limit (see HandConfig)."""
+    size = np.asarray(obj.size, float).copy()
+    i = int(np.argmin(size[:2]))
+    if hand.max_grasp_width_m < size[i] <= hand.max_grasp_width_m + hand.grasp_width_slack_m:
+        size[i] = hand.max_grasp_width_m
+    return size
+
+
 def goal_from_observation(obs: Observation, source: str = "") -> Goal:
     if not obs.objects:
         raise InputError(f"the goal scene{' ' + source if source else ''} shows no objects the planner can use "
@@ -152,7 +162,7 @@ class Rearranger:
             request = PickPlaceRequest(
                 object_id=cur.id,
                 pick_pose=cur.pose,
-                object_size=cur.size,
+                object_size=grasp_size(cur, cfg.hand),
                 place_pose=Pose(np.array([action.place_xy[0], action.place_xy[1], cur.position[2]]),
                                 quaternion_from_yaw(action.place_yaw)),
             )
