@@ -20,3 +20,4 @@
     ground_truth_every: 1      # segmentation + ground truth on every n-th frame
     render_scale: 1.0          # render smaller and upsample (nearest): faster, less detail
     robot_meshes: visual       # visual | collision (coarse Panda, faster to draw)
+    home_after_pick_place: true  # the arm returns home (out of the camera view) after each pick-and-place

@@ -96,24 +96,11 @@ class SimRobot:
     log: list[dict] = field(default_factory=list)
 
     def go_home(self) -> None:
-        """Bring the arm back to its home pose, out of the camera's view: straight up to
-        ``home_lift_z`` (Cartesian, IK), then joint-interpolated to HOME, slowly, by joint
-        targets and physics (a direct joint jump would sweep the arm through the objects)."""
-        from sim_bridge.core.robot import HOME
+        """The arm back to its home pose, out of the camera's view (sim_bridge.core.pickplace.go_home,
+        as the sim_bridge node does after every pick-and-place)."""
+        from sim_bridge.core.pickplace import go_home
 
-        wc, robot = self.wc, self.wc.robot  # type: ignore[attr-defined]
-        with wc.lock:  # type: ignore[attr-defined]
-            p, q = robot.link_pose()
-            if p[2] < self.home_lift_z:
-                for z in np.linspace(p[2], self.home_lift_z, 12)[1:]:
-                    robot.set_arm(robot.ik([p[0], p[1], z], q, rest=robot.arm_q()))
-                    wc.step(8)  # type: ignore[attr-defined]
-            q0 = robot.arm_q()
-            n = max(self.home_steps // 8, 1)
-            for k in range(1, n + 1):
-                robot.set_arm(q0 + (HOME - q0) * (k / n))
-                wc.step(8)  # type: ignore[attr-defined]
-            wc.step(60)  # type: ignore[attr-defined]
+        go_home(self.wc, lift_z=self.home_lift_z, steps=self.home_steps)
 
     def __call__(self, request: PickPlaceRequest) -> PickPlaceOutcome:
         names = {s.name for s in self.wc.objects()}  # type: ignore[attr-defined]

@@ -47,6 +47,8 @@ class BridgeConfig:
     n-th frame only; the mask pass is ~45% of an EGL render, so 2-3 buys camera rate.
     render_scale: render at this fraction of the resolution and upsample (nearest).
     robot_meshes: "visual" (detailed) or "collision" (coarse Panda, faster to draw).
+    home_after_pick_place: after every pick-and-place that got past planning, the arm goes back
+    to its home pose, out of the stand camera's view, before the action returns.
     """
 
     rate_hz: float = 15.0
@@ -68,6 +70,7 @@ class BridgeConfig:
     ground_truth_every: int = 1
     render_scale: float = 1.0
     robot_meshes: str = "visual"
+    home_after_pick_place: bool = True
 
     def validate(self) -> None:
         if not 0.5 <= self.rate_hz <= 90.0:
@@ -135,6 +138,7 @@ PARAMETER_HELP: dict[str, str] = {
     "render_scale": "render at this fraction of the resolution and upsample (nearest) to it: faster, less detail "
                     "(1 = full resolution)",
     "robot_meshes": "draw the Panda with its 'visual' (detailed) or 'collision' (coarse, faster) meshes",
+    "home_after_pick_place": "after a pick-and-place the arm returns to its home pose, out of the stand camera's view",
     "ground_truth_every": "segmentation and ground truth on every n-th frame only (1 = every frame; the mask pass "
                           "costs ~45% of an EGL render)",
 }
@@ -325,7 +329,12 @@ class SimRunner:
         def job(wc: Workcell):
             self.busy = "pick_place"
             try:
-                return wc.pick_place(feedback=feedback, on_step=self.tick, should_abort=should_abort, **kw)
+                res = wc.pick_place(feedback=feedback, on_step=self.tick, should_abort=should_abort, **kw)
+                if self.cfg.home_after_pick_place and res.phases[-1:] != ["plan"]:
+                    from sim_bridge.core.pickplace import go_home
+
+                    go_home(wc, on_step=self.tick)
+                return res
             finally:
                 self.busy = ""
 

@@ -497,3 +497,26 @@ def pick_place(wc: Workcell, name: str | None, place_xy, place_yaw: float, *, pi
                 message = f"placed {name} {pos_err * 1000:.1f} mm and {np.rad2deg(yaw_err):.1f} deg from the target"
         return PickPlaceResult(failure == FailureReason.NONE, failure, message, final.pose, pos_err, yaw_err, tilt_rel,
                                name, phases, wc.sim_time - t0)
+
+
+def go_home(wc: Workcell, lift_z: float = 0.40, steps: int = 360, on_step: Callable[[], None] | None = None) -> None:
+    """Bring the arm back to its home pose, out of the stand camera's view: straight up to ``lift_z``
+    (Cartesian, IK), then joint-interpolated to HOME over about ``steps`` physics steps, by joint
+    targets and physics (a direct joint jump would sweep the arm through the objects). Takes ``wc.lock``.
+    A perception that looks right after a pick-and-place would otherwise see the arm above the
+    placed object (and take it for one). ``on_step`` runs after every physics step (a node's camera)."""
+    from sim_bridge.core.robot import HOME
+
+    robot = wc.robot
+    with wc.lock:
+        p, q = robot.link_pose()
+        if p[2] < lift_z:
+            for z in np.linspace(p[2], lift_z, 12)[1:]:
+                robot.set_arm(robot.ik([p[0], p[1], z], q, rest=robot.arm_q()))
+                wc.step(8, on_step)
+        q0 = robot.arm_q()
+        n = max(steps // 8, 1)
+        for k in range(1, n + 1):
+            robot.set_arm(q0 + (HOME - q0) * (k / n))
+            wc.step(8, on_step)
+        wc.step(60, on_step)
