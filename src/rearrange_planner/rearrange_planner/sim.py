@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -61,7 +61,12 @@ def identity_latents(names: list[str]) -> dict[str, np.ndarray]:
 
 @dataclass
 class OraclePerception:
-    """Ground-truth poses and identities of the objects on the table (the scripted oracle)."""
+    """Ground-truth poses and identities of the objects on the table (the scripted oracle).
+
+    A box without rotational symmetry gets yaw period pi, as the benchmark scores it (a half-turned
+    box counts as at its goal, see yaw_error_gt) and as the learned perceptions see it; so the
+    planner may put it down after a half turn when the exact heading is out of the wrist's reach.
+    """
 
     wc: object
     names: list[str]
@@ -74,6 +79,9 @@ class OraclePerception:
         frame = self.camera() if self.camera is not None else None
         states = self.wc.objects()  # type: ignore[attr-defined]
         objs = [SceneObject.from_state(s, self.latents[s.name]) for s in states if s.name in self.latents]
+        bodies = getattr(self.wc, "bodies", {})
+        objs = [replace(o, yaw_period=math.pi) if o.yaw_period > math.pi and o.id in bodies
+                and bodies[o.id].spec.kind == "box" else o for o in objs]
         return Observation(objects=objs, frame=frame, stamp_ns=frame.stamp_ns if frame is not None else 0)
 
 
