@@ -249,6 +249,13 @@ def test_alternative_completion_seeds_are_members_and_add_completion_voxels(data
     one = model.fit_poses(batch, members, seeds, logits, level=1, refine=0)
     two = model.fit_poses(batch, members, seeds, logits, level=1, refine=0, extra_completions=[(logits, alts[0])])
     assert two.n_comp[0, 0] >= one.n_comp[0, 0]
+    # box_rotation_from="observed": the rotation of the observed points' box, extents over every point
+    model.cfg.object.box_rotation_from = "observed"
+    obs_only = model.fit_poses(batch, members, seeds, None, level=1, refine=0)
+    mixed = model.fit_poses(batch, members, seeds, logits, level=1, refine=0)
+    assert np.allclose(mixed.R[0, 0], obs_only.R[0, 0])
+    assert np.all(mixed.size[0, 0] >= obs_only.size[0, 0] - 1e-9)
+    assert np.allclose(mixed.R[0, 0] @ mixed.R[0, 0].T, np.eye(3), atol=1e-9)
 
 
 def test_inference_options_of_a_checkpoint_can_be_changed_and_others_are_refused(cfg, tmp_path):

@@ -82,6 +82,7 @@ class ObjectConfig:
     so3_level_train: int = 1  # HEALPix SO(3) grid level in training (576 rotations)
     so3_level_infer: int = 2  # ... and at inference (4,608 rotations), then a local refinement
     box_beta: float = 0.01  # tolerance of the minimum-volume rule
+    box_rotation_from: str = "all"  # inference: "all" (observed + completion points) or "observed" (completion only sets extents)
     box_refine_steps: int = 4  # local refinement rounds around the chosen grid rotation (0 = off)
     shape_completion: bool = True  # False = the ObPose baseline (box from observed points only)
     drop_observed: float = 0.0  # at inference, drop this fraction of observed points before the box search (Table 6.3)
@@ -160,7 +161,7 @@ ARCH_SECTIONS = ("backbone", "segmentation", "object")
 ARCH_EXEMPT = {("object", "shape_completion"), ("object", "drop_observed"), ("object", "so3_level_infer"),
                ("object", "voxels_infer"), ("object", "occupancy_threshold"), ("object", "box_on_table"), ("object", "completion_max_dist_m"),
                ("object", "box_refine_steps"), ("object", "box_beta"),
-               ("object", "completion_seeds"), ("segmentation", "min_points")}
+               ("object", "completion_seeds"), ("object", "box_rotation_from"), ("segmentation", "min_points")}
 
 
 def _cpu() -> DreamUp3DConfig:

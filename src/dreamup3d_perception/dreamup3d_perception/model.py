@@ -245,8 +245,22 @@ class DreamUp3D(nn.Module):
                     foot[:, 2] = 0.0
                     cloud = np.concatenate([cloud, foot], 0)
                 ref = None if reference is None else reference[b, s]
-                fit = min_volume_box(cloud, level=level, beta=ob.box_beta, reference=ref, refine_steps=refine, rng=rng)
-                R[b, s], T[b, s], size[b, s] = fit.R, fit.center, fit.size
+                if ob.box_rotation_from == "observed" and cloud is not obs:
+                    # the completion voxels lie on a lattice aligned with the table axes, which pulls the
+                    # minimum-volume rotation towards those axes: the rotation comes from the observed
+                    # points (with their footprint), the extents from every point in that frame
+                    base = obs
+                    if ob.box_on_table:
+                        f = obs[obs[:, 2] > 0.0].copy()
+                        f[:, 2] = 0.0
+                        base = np.concatenate([obs, f], 0)
+                    rot = min_volume_box(base, level=level, beta=ob.box_beta, reference=ref, refine_steps=refine, rng=rng).R
+                    q = cloud @ rot
+                    lo, hi = q.min(axis=0), q.max(axis=0)
+                    R[b, s], T[b, s], size[b, s] = rot, rot @ ((lo + hi) / 2.0), hi - lo
+                else:
+                    fit = min_volume_box(cloud, level=level, beta=ob.box_beta, reference=ref, refine_steps=refine, rng=rng)
+                    R[b, s], T[b, s], size[b, s] = fit.R, fit.center, fit.size
         return SlotPoses(valid=valid, R=R, T=T, size=size, seed_pos=seed_pos, n_comp=n_comp)
 
     @staticmethod
