@@ -138,5 +138,6 @@ def test_node_tracks_a_pushed_object_over_dds() -> None:
             rclpy.shutdown(context=context)
     if not tracked:
         # the node's mechanics above all passed; the shipped cpu checkpoint itself does not track
-        # (held-out ARI-FG 0.30, MOTA -110: docs/apex.md). Declared, not hidden: XFAIL until a model tracks.
+        # (session 3: the arm is segmented, but re-discovered with new ids every frame; held-out MOTA -305,
+        # 6.5 ID switches per video: docs/apex.md). Declared, not hidden: XFAIL until a model tracks.
         pytest.xfail(f"the shipped APEX checkpoint does not keep one track on the pushed object: labels {labels}")
