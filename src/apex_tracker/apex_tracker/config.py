@@ -133,9 +133,9 @@ class ApexConfig:
 
 
 PRESETS: dict[str, ApexConfig] = {
-    # 64x64; measured: 5,000 iterations in 63 min on one shared CPU core with jemalloc (docs/apex.md, Results).
-    # Session 3 (docs/apex.md, "Session 3 experiments"): boxes at most half the image side, faint initial masks,
-    # object filtering by mask mass, a sparser discovery prior
+    # 64x64; measured on one shared CPU core with jemalloc: 5,000 iterations in 63 min (first checkpoint), 4,890 in
+    # 60 min (session 3, shipped). Session 3 (docs/apex.md, "Session 3 experiments"): boxes at most half the image
+    # side, faint initial masks, object filtering by mask mass, a sparser discovery prior
     "cpu": ApexConfig(
         lr=4e-4,
         seq_len=5,
