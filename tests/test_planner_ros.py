@@ -58,10 +58,11 @@ def test_two_object_episode_through_ros(tmp_path):
                 if result.success:
                     assert all(result.placed) and max(result.position_errors) <= 0.02
                 else:
-                    # known planner limitation (README, issue 8): with noisy geometric perception it can end
-                    # "stuck", judging the last goal place occupied (1 run in ~8 here; cause not found). The
-                    # episode must still end cleanly with that status and real progress; success rates
-                    # are measured by `workcell bench rearrange`.
+                    # it used to end "stuck" in about 1 run in 8, judging the last goal place occupied; two
+                    # causes were found and fixed in session 3 (world-AABB footprint radii; the arm left in the
+                    # camera's view after a pick-and-place). Until enough runs show it gone, a stuck episode
+                    # must still end cleanly with that status and real progress; success rates are measured
+                    # by `workcell bench rearrange`.
                     assert result.status == "stuck", f"{result.status}: {result.message}"
                     warnings.warn(f"planner ended stuck: {result.message}", stacklevel=1)
                 placed_errors = [e for e, ok in zip(result.position_errors, result.placed) if ok]
