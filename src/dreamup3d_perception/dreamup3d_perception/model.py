@@ -88,6 +88,13 @@ def free_space(pts: torch.Tensor, views: Views, margin: float = 0.01) -> torch.T
     return free.any(dim=1)
 
 
+def with_footprint(pts: np.ndarray) -> np.ndarray:
+    """(P, 3) table-frame points plus the projection onto the table plane (z = 0) of those above it."""
+    foot = pts[pts[:, 2] > 0.0].copy()
+    foot[:, 2] = 0.0
+    return np.concatenate([pts, foot], 0)
+
+
 def bernoulli_kl(p: torch.Tensor, q: torch.Tensor, eps: float = 1e-4) -> torch.Tensor:
     """KL(Ber(p) || Ber(q)) elementwise."""
     p, q = p.clamp(eps, 1 - eps), q.clamp(eps, 1 - eps)
@@ -241,19 +248,13 @@ class DreamUp3D(nn.Module):
                     n_comp[b, s] = len(comp)
                     cloud = np.concatenate([obs, comp], 0) if len(comp) else obs
                 if ob.box_on_table:  # objects rest on the table: their footprint reaches the plane (z = 0)
-                    foot = cloud[cloud[:, 2] > 0.0].copy()
-                    foot[:, 2] = 0.0
-                    cloud = np.concatenate([cloud, foot], 0)
+                    cloud = with_footprint(cloud)
                 ref = None if reference is None else reference[b, s]
                 if ob.box_rotation_from == "observed" and cloud is not obs:
                     # the completion voxels lie on a lattice aligned with the table axes, which pulls the
                     # minimum-volume rotation towards those axes: the rotation comes from the observed
                     # points (with their footprint), the extents from every point in that frame
-                    base = obs
-                    if ob.box_on_table:
-                        f = obs[obs[:, 2] > 0.0].copy()
-                        f[:, 2] = 0.0
-                        base = np.concatenate([obs, f], 0)
+                    base = with_footprint(obs) if ob.box_on_table else obs
                     rot = min_volume_box(base, level=level, beta=ob.box_beta, reference=ref, refine_steps=refine, rng=rng).R
                     q = cloud @ rot
                     lo, hi = q.min(axis=0), q.max(axis=0)

@@ -58,10 +58,6 @@ def footprint_radius(extent: np.ndarray) -> float:
     return 0.5 * float(np.hypot(extent[0], extent[1]))
 
 
-def footprint_radius_of(o: SceneObject) -> float:
-    return footprint_radius(o.extent)
-
-
 def footprints_overlap(xy_a: np.ndarray, yaw_a: float, ext_a: np.ndarray, xy_b: np.ndarray, yaw_b: float,
                        ext_b: np.ndarray, pad: float = 0.0, shape: str = "circle") -> bool:
     """Whether two footprints overlap (with ``pad`` of clearance around the first).
@@ -70,8 +66,7 @@ def footprints_overlap(xy_a: np.ndarray, yaw_a: float, ext_a: np.ndarray, xy_b: 
     the sim_bridge pick-and-place uses to refuse an occupied target); "rectangle": oriented boxes (SAT).
     """
     if shape == "circle":
-        ra = 0.5 * float(np.hypot(ext_a[0], ext_a[1]))
-        rb = footprint_radius(ext_b)
+        ra, rb = footprint_radius(ext_a), footprint_radius(ext_b)
         return float(np.linalg.norm(np.asarray(xy_a, float)[:2] - np.asarray(xy_b, float)[:2])) < ra + rb + pad
     return rectangles_overlap(rectangle_corners(xy_a, yaw_a, ext_a, pad), rectangle_corners(xy_b, yaw_b, ext_b))
 
@@ -117,7 +112,7 @@ def hand_blockers(moving: int, xy: np.ndarray, yaw: float, current: list[SceneOb
                 continue
             d = o.xy - np.asarray(xy, float)[:2]
             a, b = abs(float(d @ u)), abs(float(d @ v))
-            r = footprint_radius_of(o) + hand.margin
+            r = footprint_radius(o.extent) + hand.margin
             top = float(o.position[2]) + o.height / 2
             if (top > tip_z and a < hand.fingers_half[0] + r and b < hand.fingers_half[1] + r) or (
                     top > tip_z + hand.hand_above_tips and a < hand.hand_half[0] + r and b < hand.hand_half[1] + r):
