@@ -197,3 +197,57 @@ def test_one_egl_workcell_per_process(wc):
         Workcell(SimConfig(renderer="egl"))
     wc.reset(seed=0, n_objects=2)
     assert wc.render(camera=CameraConfig.d435(64, 48)).frame.rgb.any()
+
+
+def test_egl_shadow_map_is_off_and_only_changes_shading(wc):
+    """The EGL plugin's 4096x4096 shadow map is switched off by default (about half the
+    CPU of a llvmpipe frame): the same geometry and masks, only the shading differs."""
+    import pkgutil
+
+    from sim_bridge.core.egl_shadows import set_shadow_map
+
+    if wc.renderer_name != "egl":
+        pytest.skip("the EGL renderer is not available here")
+    assert wc.egl_shadows == "off"
+    path = pkgutil.get_loader("eglRenderer").get_filename()
+    wc.reset(seed=5, n_objects=3)
+    cam = CameraConfig.d435(160, 120)
+    reuse = wc.cfg.reuse_static_renders
+    wc.cfg.reuse_static_renders = False
+    try:
+        off = wc.render_raw(cam)
+        assert set_shadow_map(path, True) == (True, "on")
+        on = wc.render_raw(cam)
+    finally:
+        assert set_shadow_map(path, False)[0]
+        wc.cfg.reuse_static_renders = reuse
+    assert np.array_equal(off[2], on[2])  # segmentation
+    assert np.mean(off[1] != on[1]) < 0.01  # depth: at most a few silhouette pixels
+    assert not np.array_equal(off[0], on[0])  # shading differs
+
+
+def test_egl_shadow_switch_refuses_what_it_cannot_check(tmp_path):
+    from sim_bridge.core.egl_shadows import set_shadow_map
+
+    junk = tmp_path / "junk.so"
+    junk.write_bytes(b"not an ELF file")
+    done, why = set_shadow_map(str(junk), False)
+    assert not done and "useShadowMap" in why
+    done, why = set_shadow_map(str(tmp_path / "missing.so"), False)
+    assert not done and "cannot read" in why
+
+
+def test_colour_noise_pair_table_equals_the_plain_table():
+    """apply_color_noise looks the gain up on byte pairs; same result as per byte, for
+    even and odd sizes."""
+    from sim_bridge.core.noise import NoiseConfig, _color_table, _window, apply_color_noise
+
+    cfg = NoiseConfig()
+    for shape in ((48, 64, 3), (5, 7, 3)):
+        rgb = np.random.default_rng(1).integers(0, 256, shape, dtype=np.uint8)
+        got = apply_color_noise(rgb, cfg, np.random.default_rng(2))
+        rng = np.random.default_rng(2)
+        gain = 1.0 + cfg.gain_sigma * float(rng.standard_normal())
+        ref = np.clip(np.rint(np.arange(256) * gain), 0, 255).astype(np.int16)[rgb]
+        ref += _window(_color_table(cfg.color_sigma), shape, rng)
+        assert np.array_equal(got, np.clip(ref, 0, 255).astype(np.uint8))

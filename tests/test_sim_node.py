@@ -24,9 +24,37 @@ def test_bridge_config_validates_parameters() -> None:
     assert set(PARAMETER_HELP) == set(BridgeConfig.__dataclass_fields__)
     for bad in ({"rate_hz": 0.0}, {"resolution": "huge"}, {"camera_mount": "ceiling"}, {"object_count": 9},
                 {"camera_eye": [0.0, 0.0]}, {"object_names": ["unicorn"]}, {"real_time_factor": -1.0},
-                {"renderer": "vulkan"}, {"object_set": "test"}):
+                {"renderer": "vulkan"}, {"object_set": "test"}, {"render_threads": -2}):
         with pytest.raises(ConfigError):
             BridgeConfig(**bad).validate()
+
+
+def test_runner_renders_ground_truth_only_on_demand() -> None:
+    """ground_truth_on_demand: the mask pass runs only while want_ground_truth() says so
+    (the node asks whether /sim/ground_truth/* has a subscriber); frames keep coming."""
+    import threading
+
+    from sim_bridge.runner import BridgeConfig, SimRunner
+
+    wanted = threading.Event()
+    shots = []
+    cfg = BridgeConfig(resolution="64x48", renderer="tiny", real_time_factor=0.0, object_count=1, noise=False)
+    r = SimRunner(cfg, on_frame=lambda shot, stamp: shots.append((wanted.is_set(), shot.has_masks)),
+                  want_ground_truth=wanted.is_set)
+    r.start()
+    try:
+        deadline = time.monotonic() + 30
+        while len(shots) < 5 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        wanted.set()
+        n = len(shots)
+        while len(shots) < n + 6 and time.monotonic() < deadline:
+            time.sleep(0.02)
+    finally:
+        r.stop()
+    assert len(shots) >= n + 6
+    assert not any(masks for _, masks in shots[:n - 1])  # nobody wanted it: no mask pass
+    assert all(masks for _, masks in shots[n + 2:])  # (two frames may be in flight at the switch)
 
 
 @pytest.mark.ros

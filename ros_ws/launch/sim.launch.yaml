@@ -40,6 +40,18 @@ launch:
     default: "visual"
     description: "draw the Panda with its visual (detailed) or collision (coarse, faster) meshes"
 - arg:
+    name: render_threads
+    default: "0"
+    description: "llvmpipe rasteriser threads (-1 = Mesa default, one per CPU; 0 = in the rendering thread)"
+- arg:
+    name: egl_shadow_map
+    default: "false"
+    description: "keep the EGL renderer's shadow map (cast shadows, about twice the CPU per frame)"
+- arg:
+    name: ground_truth_on_demand
+    default: "true"
+    description: "segmentation + ground truth only while /sim/ground_truth/* has a subscriber"
+- arg:
     name: renderer
     default: "auto"
     description: "auto (EGL if it loads, else tiny), egl or tiny"
@@ -70,3 +82,9 @@ launch:
       value: "$(var render_scale)"
     - name: robot_meshes
       value: "$(var robot_meshes)"
+    - name: render_threads
+      value: "$(var render_threads)"
+    - name: ground_truth_on_demand
+      value: "$(var ground_truth_on_demand)"
+    - name: egl_shadow_map
+      value: "$(var egl_shadow_map)"

@@ -173,11 +173,14 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
     from sim_bridge.core import CameraConfig, SimConfig, Workcell
 
     rows = []
-    cases = [(r, w, h, "visual") for r in renderers for w, h in ((640, 480), (424, 240), (320, 240), (128, 128))]
-    cases += [(r, 640, 480, "collision") for r in renderers]
-    for renderer, w, h, meshes in cases:
+    machine = _machine()  # the load before the cases run
+    cases = [(r, w, h, "visual", False) for r in renderers for w, h in ((640, 480), (424, 240), (320, 240), (128, 128))]
+    cases += [(r, 640, 480, "collision", False) for r in renderers]
+    if "egl" in renderers:  # the EGL plugin's own default: its 4096x4096 shadow map on
+        cases += [("egl", 640, 480, "visual", True), ("egl", 128, 128, "visual", True)]
+    for renderer, w, h, meshes, shadow_map in cases:
             cam = CameraConfig.d435(w, h)
-            with Workcell(SimConfig(camera=cam, renderer=renderer, robot_meshes=meshes)) as wc:
+            with Workcell(SimConfig(camera=cam, renderer=renderer, robot_meshes=meshes, egl_shadow_map=shadow_map)) as wc:
                 if renderer == "egl" and wc.renderer_name != "egl":
                     rows.append({"renderer": renderer, "resolution": f"{w}x{h}", "error": "EGL did not load"})
                     continue
@@ -204,6 +207,7 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
                     wc.render_raw()
                 raw_static = (time.perf_counter() - t1) / frames
                 rows.append({"renderer": wc.renderer_name, "resolution": f"{w}x{h}", "robot_meshes": meshes,
+                             "shadow_map": wc.egl_shadows,
                              "static_frame_ms": round(1000 * static, 1), "moving_frame_ms": round(1000 * moving, 1),
                              "moving_render_plus_noise_ms": round(1000 * float(np.median(t_render)), 1),
                              "noise_and_masks_ms": round(1000 * (static - raw_static), 1),
@@ -213,13 +217,14 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
                              "load_avg_1m": round(os.getloadavg()[0], 2)})
                 print(rows[-1])
     data = {"benchmark": "render", "command": "workcell bench sim --pick-place 0 --no-ros", "frames": frames,
-            "rows": rows, "machine": _machine(),
+            "rows": rows, "machine": machine,
             "explain": "static: nothing moved, the last render is reused and only noise is drawn; moving: the arm moves "
                        "and 16 physics steps (one 15 Hz period) run between renders; cpu ms = CPU time of this process "
                        "(all threads, llvmpipe included) per moving frame, which does not depend on what else runs on "
                        "the machine: 1000 / cpu ms is the rate with the cores to itself (an upper bound when llvmpipe "
-                       "uses both cores)"}
-    table = "\n".join(f"| {r['renderer']} | {r['resolution']} | {r.get('robot_meshes', '-')} | {r.get('moving_frame_ms', '-')} | {r.get('moving_fps', '-')} | "
+                       "uses both cores); llvmpipe threads: Mesa's default (one per CPU); shadow map: the EGL plugin's "
+                       "4096x4096 shadow pass (off = switched off by sim_bridge.core.egl_shadows, the default; on = the plugin's own default)"}
+    table = "\n".join(f"| {r['renderer']} | {r.get('shadow_map', '-')} | {r['resolution']} | {r.get('robot_meshes', '-')} | {r.get('moving_frame_ms', '-')} | {r.get('moving_fps', '-')} | "
                       f"{r.get('moving_cpu_ms_per_frame', '-')} | {r.get('moving_fps_if_cpu_free', '-')} | "
                       f"{r.get('static_frame_ms', '-')} | {r.get('static_fps', '-')} | {r.get('noise_and_masks_ms', '-')} | "
                       f"{r.get('load_avg_1m', '-')} |" for r in rows)
@@ -227,8 +232,8 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
 
 `{data['command']}`; load average at start {data['machine']['load_avg_1m_at_start']} on {data['machine']['cpus']} cores.
 
-| renderer | resolution | robot meshes | moving: wall ms/frame (incl. 16 physics steps) | moving fps | moving: CPU ms/frame | fps with free CPU | static: ms/frame | static fps | noise + masks ms | load avg |
-|---|---|---|---|---|---|---|---|---|---|---|
+| renderer | shadow map | resolution | robot meshes | moving: wall ms/frame (incl. 16 physics steps) | moving fps | moving: CPU ms/frame | fps with free CPU | static: ms/frame | static fps | noise + masks ms | load avg |
+|---|---|---|---|---|---|---|---|---|---|---|---|
 {table}
 
 {data['explain']}.
@@ -261,11 +266,15 @@ def free_target(poses: list, index: int, min_other: float = 0.22) -> np.ndarray:
     return np.array([0.0, -0.2])
 
 
-def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: int, robot_meshes: str = "visual") -> dict:
+def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: int, robot_meshes: str = "visual",
+                   gt_subscriber: bool = False, shadow_map: bool = False, render_threads: int = 0) -> dict:
+    """One node configuration: idle and arm-moving rates. ``gt_subscriber``: this process
+    also subscribes to /sim/ground_truth/* (the node renders the masks only then)."""
     import rclpy
     from rclpy.action import ActionClient
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import CameraInfo, Image
+    from vision_msgs.msg import Detection3DArray
     from workcell_msgs.action import PickPlace
     from workcell_msgs.srv import ResetScene
 
@@ -280,9 +289,11 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: in
     if not launch.exists():
         launch = Path("ros_ws/launch/sim.launch.yaml")
     args = {"resolution": resolution, "rate_hz": str(rate_hz), "scene_seed": "2000003", "object_count": "3",
-            "ground_truth_every": str(gt_every), "robot_meshes": robot_meshes}
+            "ground_truth_every": str(gt_every), "robot_meshes": robot_meshes,
+            "egl_shadow_map": "true" if shadow_map else "false", "render_threads": str(render_threads)}
     out: dict = {"resolution": resolution, "rate_hz_requested": rate_hz, "ground_truth_every": gt_every,
-                 "robot_meshes": robot_meshes}
+                 "robot_meshes": robot_meshes, "ground_truth_subscribed": gt_subscriber,
+                 "egl_shadow_map": shadow_map, "render_threads": render_threads}
     with LaunchSession(launch, args, extra=[]) as s:
         ctx = rclpy.Context()
         rclpy.init(context=ctx)
@@ -290,11 +301,16 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: in
             node = rclpy.create_node("sim_rate_bench", context=ctx)
             ex = SingleThreadedExecutor(context=ctx)
             ex.add_node(node)
-            got: dict[str, list] = {"color": [], "depth": [], "cinfo": []}
+            got: dict[str, list] = {"color": [], "depth": [], "cinfo": [], "gt_mask": []}
             for kind, typ, topic in (("color", Image, C.TOPIC_COLOR_IMAGE), ("depth", Image, C.TOPIC_DEPTH_IMAGE),
                                      ("cinfo", CameraInfo, C.TOPIC_COLOR_INFO)):
                 node.create_subscription(typ, topic, lambda m, k=kind: got[k].append((time.monotonic(), stamp_to_ns(m.header.stamp))),
                                          sensor_qos())
+            if gt_subscriber:
+                node.create_subscription(Image, C.TOPIC_GT_INSTANCE_MASK,
+                                         lambda m: got["gt_mask"].append((time.monotonic(), stamp_to_ns(m.header.stamp))),
+                                         sensor_qos())
+                node.create_subscription(Detection3DArray, C.TOPIC_GT_OBJECTS, lambda m: None, sensor_qos())
 
             def spin_for(sec, pred=None):
                 end = time.monotonic() + sec
@@ -322,7 +338,10 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: in
                 both = len({st for _, st in got["color"]} & {st for _, st in got["depth"]} & {st for _, st in got["cinfo"]})
                 gaps = np.diff([t for t, _ in c]) if len(c) > 2 else np.array([0.0])
                 cpu_per_frame = cpu / max(len(c), 1)
+                g = got["gt_mask"]
+                gt_rate = (len(g) - 1) / (g[-1][0] - g[0][0]) if len(g) > 2 else 0.0
                 return {"seconds": round(dt, 2), "color_msgs": len(c), "color_hz": round(rate, 2),
+                        "gt_mask_hz": round(gt_rate, 2),
                         "node_cpu_s": round(cpu, 2), "node_cpu_ms_per_frame": round(1000 * cpu_per_frame, 1),
                         "hz_if_cpu_free": round(min(rate_hz, 1.0 / max(cpu_per_frame, 1e-6)), 1),
                         "load_avg_1m": round(os.getloadavg()[0], 2),
@@ -352,6 +371,8 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: in
 
     m = re.search(r"renderer (egl|tiny)", log)
     out["renderer"] = m.group(1) if m else "unknown"
+    m = re.search(r"shadow map ([^)]*)\)", log)
+    out["shadow_map_state"] = m.group(1) if m else "unknown"
     print(out)
     return out
 
@@ -360,18 +381,30 @@ def bench_ros_rate(resolutions: list[str], seconds: float, out: Path) -> dict:
     from workcell.env import apply_ros_environment
 
     apply_ros_environment()
-    cases = [_ros_rate_case(res, seconds, 15.0, 1) for res in resolutions]
+    machine = _machine()  # the load before the cases run
+    cases = [_ros_rate_case(res, seconds, 15.0, 1) for res in resolutions]  # the node's defaults
     if "640x480" in resolutions:
-        cases.append(_ros_rate_case("640x480", seconds, 15.0, 3, "collision"))
+        cases.append(_ros_rate_case("640x480", seconds, 15.0, 1, gt_subscriber=True))
+        # the settings before the shadow map and the thread count were tuned (the earlier 9.4 Hz)
+        cases.append(_ros_rate_case("640x480", seconds, 15.0, 1, gt_subscriber=True, shadow_map=True,
+                                    render_threads=-1))
+        cases.append(_ros_rate_case("640x480", seconds, 15.0, 3, "collision", gt_subscriber=True))
     data = {"benchmark": "camera_rate", "command": f"workcell bench sim --pick-place 0 --no-render --resolutions {','.join(resolutions)}",
-            "target_hz": 15.0, "cases": cases, "machine": _machine(),
+            "target_hz": 15.0, "cases": cases, "machine": machine,
             "explain": "the node (own process) renders at rate_hz=15 of simulated time with real_time_factor 1; this "
-                       "process counts colour messages (and colour/depth/camera_info triples with equal stamps); node "
-                       "CPU ms/frame = CPU time of the node process (all threads) per published frame, and 1000 / that "
-                       "(capped at 15) is the rate when the node has the CPU to itself"}
+                       "process counts colour messages (and colour/depth/camera_info triples with equal stamps) and, "
+                       "where 'GT subscribed', also subscribes to /sim/ground_truth/* (the node renders the "
+                       "segmentation only while someone does: ground_truth_on_demand); node CPU ms/frame = CPU time "
+                       "of the node process (all threads) per published frame, and 1000 / that (capped at 15) is the "
+                       "rate when the node has one core to itself (another job kept one of the two cores busy while "
+                       "these were measured: see the load average); renderer egl = pybullet's EGL plugin on Mesa "
+                       "llvmpipe (software OpenGL), shadow map = the plugin's 4096x4096 shadow pass, llvmpipe threads "
+                       "= LP_NUM_THREADS (-1 = Mesa's default, one per CPU)"}
     table = "\n".join(
-        f"| {c['resolution']} | {c['ground_truth_every']} | {c['robot_meshes']} | {c['renderer']} | {c['idle']['color_hz']} | "
-        f"{c['arm_moving']['color_hz']} | {c['arm_moving']['node_cpu_ms_per_frame']} | {c['arm_moving']['hz_if_cpu_free']} | "
+        f"| {c['resolution']} | {'yes, every ' + str(c['ground_truth_every']) if c['ground_truth_subscribed'] else 'no'} | "
+        f"{c['robot_meshes']} | {c['renderer']} | {'on' if c['egl_shadow_map'] else 'off'} | {c['render_threads']} | "
+        f"{c['idle']['color_hz']} | {c['arm_moving']['color_hz']} | {c['arm_moving']['gt_mask_hz']} | "
+        f"{c['arm_moving']['node_cpu_ms_per_frame']} | {c['arm_moving']['hz_if_cpu_free']} | "
         f"{c['arm_moving']['max_gap_ms']} | {c['idle']['synced_triples']}/{c['idle']['color_msgs']} | "
         f"{c['pick_place']['success']} | {c['arm_moving']['load_avg_1m']} |" for c in cases)
     md = f"""# Camera topic rate over ROS
@@ -379,8 +412,8 @@ def bench_ros_rate(resolutions: list[str], seconds: float, out: Path) -> dict:
 `{data['command']}`; load average at start {data['machine']['load_avg_1m_at_start']} on {data['machine']['cpus']} cores.
 Target: 15 Hz at 640x480 while physics runs.
 
-| resolution | GT every | robot meshes | renderer | idle Hz | arm moving Hz | node CPU ms/frame (moving) | Hz with free CPU (moving) | max gap moving ms | synced triples (idle) | pick-place ok | load avg |
-|---|---|---|---|---|---|---|---|---|---|---|---|
+| resolution | GT subscribed | robot meshes | renderer | shadow map | llvmpipe threads | idle Hz | arm moving Hz | GT mask Hz (moving) | node CPU ms/frame (moving) | Hz with one free core (moving) | max gap moving ms | synced triples (idle) | pick-place ok | load avg |
+|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|
 {table}
 
 {data['explain']}.

@@ -4,7 +4,8 @@ Publishes (names in workcell.constants, contract in ../shared/CONVENTIONS.md):
 colour rgb8 + aligned depth 16UC1 mm + both camera_info (same stamp, sensor QoS),
 /joint_states, /tf_static (world -> panda_link0, world -> camera_link ->
 camera_color_optical_frame; with a hand camera world -> camera_link goes on /tf),
-/sim/ground_truth/instance_mask and /sim/ground_truth/objects, /diagnostics.
+/sim/ground_truth/instance_mask and /sim/ground_truth/objects (by default only while one of
+them has a subscriber: ground_truth_on_demand), /diagnostics.
 Serves /sim_bridge/reset_scene and the /sim_bridge/pick_place action (feedback per phase;
 the motion runs in the sim thread, frames keep coming while the arm moves).
 """
@@ -105,9 +106,11 @@ class SimBridgeNode(Node):
         self._T_link_opt = np.eye(4)
         self._T_link_opt[:3, :3] = R_LINK_OPTICAL
         self.runner = SimRunner(self.cfg, on_frame=self._publish_frame, on_joints=self._publish_joints,
-                                clock_ns=lambda: self.get_clock().now().nanoseconds)
+                                clock_ns=lambda: self.get_clock().now().nanoseconds,
+                                want_ground_truth=self._ground_truth_subscribed)
         self.runner.start()
         self.stats.set_value("renderer", self.runner.wc.renderer_name)
+        self.stats.set_value("egl_shadow_map", self.runner.wc.egl_shadows)
         self.stats.set_value("resolution", self.cfg.resolution)
         self._publish_static_tf()
         self.create_service(ResetScene, C.SERVICE_RESET_SCENE, self._on_reset, callback_group=group)
@@ -118,9 +121,14 @@ class SimBridgeNode(Node):
         attach_diagnostics(self, self.stats)
         self.create_timer(1.0, self._update_stats)
         self.get_logger().info(f"sim_bridge up: {self.cfg.resolution} at {self.cfg.rate_hz} Hz, renderer "
-                               f"{self.runner.wc.renderer_name}, scene seed {self.cfg.scene_seed}")
+                               f"{self.runner.wc.renderer_name} (shadow map {self.runner.wc.egl_shadows}), scene seed {self.cfg.scene_seed}")
 
     # --- publishing (sim thread) -----------------------------------------------------------------
+    def _ground_truth_subscribed(self) -> bool:
+        """Someone takes /sim/ground_truth/* (asked by the runner once per frame when
+        ground_truth_on_demand: without a subscriber the mask pass is skipped)."""
+        return self.pub_gt_mask.get_subscription_count() > 0 or self.pub_gt_objects.get_subscription_count() > 0
+
     def _publish_static_tf(self) -> None:
         T_base = np.eye(4)
         T_base[:3, 3] = self.runner.wc.cfg.robot_base

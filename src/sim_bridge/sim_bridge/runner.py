@@ -43,10 +43,19 @@ class BridgeConfig:
     object_names, object_set: the scene built at start (object_count 0 = random 2-4).
     real_time_factor: simulated seconds per wall second (0 = as fast as possible).
     renderer: auto | egl | tiny. publish_ground_truth: the /sim/ground_truth/* topics.
+    ground_truth_on_demand: render the segmentation (a second render pass) and publish the
+    ground truth only while a /sim/ground_truth/* topic has a subscriber (the first frames
+    after a subscriber appears may come without it, until discovery matched).
     ground_truth_every: render the segmentation (and publish the ground truth) on every
-    n-th frame only; the mask pass is ~45% of an EGL render, so 2-3 buys camera rate.
+    n-th frame only; the mask pass costs 25-40 ms of CPU per 640x480 EGL frame, so 2-3 buys rate.
     render_scale: render at this fraction of the resolution and upsample (nearest).
     robot_meshes: "visual" (detailed) or "collision" (coarse Panda, faster to draw).
+    egl_shadow_map: keep the EGL plugin's 4096x4096 shadow map (off by default: about half
+    the CPU of a frame on llvmpipe; see sim_bridge.core.egl_shadows).
+    render_threads: Mesa llvmpipe rasteriser threads for the EGL renderer (LP_NUM_THREADS):
+    -1 = Mesa's default (one per CPU), 0 = rasterise in the rendering thread. With the CPU
+    shared, 0 costs the least CPU per frame (no hand-off between threads); see
+    docs/sim_bridge.md for the measurements.
     home_after_pick_place: after every pick-and-place that got past planning, the arm goes back
     to its home pose, out of the stand camera's view, before the action returns.
     """
@@ -67,9 +76,12 @@ class BridgeConfig:
     real_time_factor: float = 1.0
     renderer: str = "auto"
     publish_ground_truth: bool = True
+    ground_truth_on_demand: bool = True
     ground_truth_every: int = 1
     render_scale: float = 1.0
     robot_meshes: str = "visual"
+    egl_shadow_map: bool = False
+    render_threads: int = 0
     home_after_pick_place: bool = True
 
     def validate(self) -> None:
@@ -106,6 +118,8 @@ class BridgeConfig:
             raise ConfigError(f"robot_meshes must be 'visual' or 'collision', got {self.robot_meshes!r}")
         if self.renderer not in RENDERERS:
             raise ConfigError(f"renderer must be one of {RENDERERS}, got {self.renderer!r}")
+        if not -1 <= self.render_threads <= 16:
+            raise ConfigError(f"render_threads must be in [-1, 16] (-1 = Mesa's default), got {self.render_threads}")
 
     def camera(self) -> CameraConfig:
         cam = CameraConfig.preset(self.camera_model, self.resolution, render_scale=float(self.render_scale))
@@ -115,7 +129,9 @@ class BridgeConfig:
 
     def sim_config(self) -> SimConfig:
         return SimConfig(seed=int(self.seed), camera=self.camera(), noise=NoiseConfig(), renderer=self.renderer,
-                         robot_meshes=self.robot_meshes)
+                         robot_meshes=self.robot_meshes,
+                         egl_shadow_map=bool(self.egl_shadow_map),
+                         render_threads=None if self.render_threads < 0 else int(self.render_threads))
 
 
 PARAMETER_HELP: dict[str, str] = {
@@ -135,12 +151,18 @@ PARAMETER_HELP: dict[str, str] = {
     "real_time_factor": "simulated seconds per wall second (0 = as fast as possible)",
     "renderer": "auto (EGL if it loads, else tiny), egl or tiny",
     "publish_ground_truth": "publish /sim/ground_truth/instance_mask and /sim/ground_truth/objects",
+    "ground_truth_on_demand": "render the segmentation and publish the ground truth only while a /sim/ground_truth "
+                              "topic has a subscriber (saves the mask pass otherwise)",
+    "egl_shadow_map": "keep the EGL renderer's shadow map (cast shadows; about twice the CPU per frame on llvmpipe)",
+    "render_threads": "llvmpipe rasteriser threads of the EGL renderer (LP_NUM_THREADS; -1 = Mesa default, one per "
+                      "CPU; 0 = in the rendering thread, least CPU per frame); the first EGL workcell of the process "
+                      "sets it",
     "render_scale": "render at this fraction of the resolution and upsample (nearest) to it: faster, less detail "
                     "(1 = full resolution)",
     "robot_meshes": "draw the Panda with its 'visual' (detailed) or 'collision' (coarse, faster) meshes",
     "home_after_pick_place": "after a pick-and-place the arm returns to its home pose, out of the stand camera's view",
     "ground_truth_every": "segmentation and ground truth on every n-th frame only (1 = every frame; the mask pass "
-                          "costs ~45% of an EGL render)",
+                          "costs 25-40 ms of CPU per 640x480 EGL frame)",
 }
 
 
@@ -149,13 +171,16 @@ class SimRunner:
 
     on_frame(shot, wall_ns): a rendered frame (finisher thread; wall_ns = capture time).
     on_joints(names, q, dq, effort, wall_ns): joint states (sim thread). Neither may block
-    for long.
+    for long. want_ground_truth(): whether anyone takes the ground truth now (asked once per
+    frame when ground_truth_on_demand; None = always).
     """
 
     def __init__(self, cfg: BridgeConfig, on_frame: Callable[[SimFrame, int], None] | None = None,
-                 on_joints: Callable[..., None] | None = None, clock_ns: Callable[[], int] = time.time_ns) -> None:
+                 on_joints: Callable[..., None] | None = None, clock_ns: Callable[[], int] = time.time_ns,
+                 want_ground_truth: Callable[[], bool] | None = None) -> None:
         cfg.validate()
         self.cfg = cfg
+        self.want_ground_truth = want_ground_truth
         self.on_frame = on_frame
         self.on_joints = on_joints
         self.clock_ns = clock_ns
@@ -287,7 +312,7 @@ class SimRunner:
             if self._next_frame < t:  # fell behind by more than a period: skip, do not burst
                 self._next_frame = t + period
             t0 = time.perf_counter()
-            seg = self.cfg.publish_ground_truth and self._captures % self.cfg.ground_truth_every == 0
+            seg = self._ground_truth_due()
             cap = self.wc.capture(noise=self.cfg.noise, segmentation=seg)
             stamp = self.clock_ns()
             self._captures += 1
@@ -309,6 +334,14 @@ class SimRunner:
             elif lag < -0.25:  # cannot keep up: run slower than real time rather than burst
                 self._pace_wall0 = time.monotonic()
                 self._pace_sim0 = self.wc.sim_time
+
+    def _ground_truth_due(self) -> bool:
+        """Render the segmentation for this frame? (publish_ground_truth, every n-th frame,
+        and, on demand, only while someone takes it)."""
+        cfg = self.cfg
+        if not cfg.publish_ground_truth or self._captures % cfg.ground_truth_every != 0:
+            return False
+        return not (cfg.ground_truth_on_demand and self.want_ground_truth is not None) or bool(self.want_ground_truth())
 
     def frame_rate(self, window_s: float = 3.0) -> float:
         now = time.monotonic()

@@ -167,7 +167,12 @@ class CameraConfig:
     def depth_from_buffer(self, zbuf: np.ndarray) -> np.ndarray:
         """OpenGL depth buffer [0, 1] -> optical-frame Z (metres), float32; far plane -> 0."""
         n, f = self.near, self.far
-        z = (f * n / (f - (f - n) * zbuf.astype(np.float64))).astype(np.float32)
+        # f * n / (f - (f - n) * zbuf) in float64, with the temporaries reused
+        t = zbuf.astype(np.float64)
+        t *= -(f - n)
+        t += f
+        np.divide(f * n, t, out=t)
+        z = t.astype(np.float32)
         z[zbuf >= 1.0 - 1e-7] = 0.0
         return z
 

@@ -24,6 +24,7 @@ samples.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,32 +83,60 @@ def _window(table: np.ndarray, shape: tuple[int, ...], rng: np.random.Generator)
     return table[off:off + n].reshape(shape)
 
 
-def _cos_incidence(z: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
-    """|cos| of the angle between the surface normal (from central differences of the
-    deprojected points) and the viewing ray, per pixel; 1 at the image border."""
-    H, W = z.shape
+@functools.lru_cache(maxsize=8)
+def _rays(H: int, W: int, fx: float, fy: float, cx: float, cy: float) -> tuple[np.ndarray, np.ndarray]:
+    """(1, W) and (H, 1) float32 ray slopes (u - cx) / fx and (v - cy) / fy; they depend
+    only on the intrinsics, so they are made once per camera (read-only)."""
     u = ((np.arange(W, dtype=np.float32) - cx) / fx)[None, :]
     v = ((np.arange(H, dtype=np.float32) - cy) / fy)[:, None]
+    u.flags.writeable = False
+    v.flags.writeable = False
+    return u, v
+
+
+def _cos_incidence(z: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    """|cos| of the angle between the surface normal (from central differences of the
+    deprojected points) and the viewing ray, per pixel; 1 at the image border.
+    (Same arithmetic, in the same order, as the plain formulas in the comments: only the
+    temporaries are reused.)"""
+    H, W = z.shape
+    u, v = _rays(H, W, float(fx), float(fy), float(cx), float(cy))
     X = z * u
     Y = z * v
     c = np.ones((H, W), np.float32)
-    # central differences on the interior
+    # central differences on the interior: a = d/du, b = d/dv of (X, Y, z)
     ax = X[1:-1, 2:] - X[1:-1, :-2]
     ay = Y[1:-1, 2:] - Y[1:-1, :-2]
     az = z[1:-1, 2:] - z[1:-1, :-2]
     bx = X[2:, 1:-1] - X[:-2, 1:-1]
     by = Y[2:, 1:-1] - Y[:-2, 1:-1]
     bz = z[2:, 1:-1] - z[:-2, 1:-1]
-    nx = ay * bz - az * by
-    ny = az * bx - ax * bz
-    nz = ax * by - ay * bx
+    t = np.empty_like(ax)
+    # n = a x b
+    nx = ay * bz
+    nx -= np.multiply(az, by, out=t)
+    ny = az * bx
+    ny -= np.multiply(ax, bz, out=t)
+    nz = np.multiply(ax, by, out=ax)
+    nz -= np.multiply(ay, bx, out=t)
     px, py, pz = X[1:-1, 1:-1], Y[1:-1, 1:-1], z[1:-1, 1:-1]
-    num = np.abs(nx * px + ny * py + nz * pz)
-    den = np.sqrt((nx * nx + ny * ny + nz * nz) * (px * px + py * py + pz * pz))
+    # num = |n . p|, den = sqrt(|n|^2 |p|^2)
+    num = nx * px
+    num += np.multiply(ny, py, out=t)
+    num += np.multiply(nz, pz, out=t)
+    np.abs(num, out=num)
+    nn = np.multiply(nx, nx, out=nx)
+    nn += np.multiply(ny, ny, out=ny)
+    nn += np.multiply(nz, nz, out=nz)
+    pp = np.multiply(px, px, out=ay)
+    pp += np.multiply(py, py, out=t)
+    pp += np.multiply(pz, pz, out=t)
+    den = np.multiply(nn, pp, out=nn)
+    np.sqrt(den, out=den)
+    inner = c[1:-1, 1:-1]
     with np.errstate(invalid="ignore", divide="ignore"):
-        inner = num / den
+        np.divide(num, den, out=inner)
     inner[~(den > 0)] = 1.0
-    c[1:-1, 1:-1] = inner
     return c
 
 
@@ -120,35 +149,51 @@ def apply_depth_noise(depth: np.ndarray, K: np.ndarray, cfg: NoiseConfig, rng: n
     # incidence angles on a 2x-subsampled image (a smooth quantity), used at full size
     H, W = z.shape
     half = H >= 64 and W >= 64
-    zs = z[::2, ::2] if half else z
+    zs = np.ascontiguousarray(z[::2, ::2]) if half else z
     f = 2.0 if half else 1.0
     cos_t = _cos_incidence(zs, fx / f, fy / f, (cx + 0.5) / f - 0.5, (cy + 0.5) / f - 0.5)
     p_small = np.zeros(zs.shape, np.float32)
     steep = cos_t < np.cos(cfg.grazing_start)  # arccos only where it matters
     theta = np.arccos(np.clip(cos_t[steep], 0.0, 1.0))
     p_small[steep] = np.clip((theta - cfg.grazing_start) / (cfg.grazing_end - cfg.grazing_start), 0.0, 1.0)
-    p_drop = np.repeat(np.repeat(p_small, 2, axis=0), 2, axis=1)[:H, :W] if half else p_small
+    if half:  # each subsampled value on its 2x2 block
+        h, w = p_small.shape
+        p_drop = np.empty((2 * h, 2 * w), np.float32)
+        p_drop[0::2, 0::2] = p_small
+        p_drop[0::2, 1::2] = p_small
+        p_drop[1::2] = p_drop[0::2]
+        p_drop = p_drop[:H, :W]
+    else:
+        p_drop = p_small
     # depth edges: jump to any 4-neighbour larger than edge_jump
     jump = np.zeros(z.shape, dtype=bool)
-    dx = np.abs(np.diff(z, axis=1)) > cfg.edge_jump
-    dy = np.abs(np.diff(z, axis=0)) > cfg.edge_jump
+    dx = np.abs(np.subtract(z[:, 1:], z[:, :-1])) > cfg.edge_jump
+    dy = np.abs(np.subtract(z[1:], z[:-1])) > cfg.edge_jump
     jump[:, 1:] |= dx
     jump[:, :-1] |= dx
     jump[1:, :] |= dy
     jump[:-1, :] |= dy
-    p_drop[jump] = np.maximum(p_drop[jump], cfg.edge_drop)
+    np.maximum(p_drop, cfg.edge_drop, out=p_drop, where=jump)
     np.maximum(p_drop, cfg.dropout, out=p_drop)
     u = rng.random(z.shape, dtype=np.float32)
-    keep = valid & (u >= p_drop)
-    sigma = np.float32(cfg.axial_a) + np.float32(cfg.axial_b) * z * z
-    out = _window(_normal_table(), z.shape, rng) * sigma
+    keep = np.greater_equal(u, p_drop, out=jump)
+    keep &= valid
+    # out = z + N(0, 1) * (axial_a + axial_b * z^2), evaluated as ((b * z) * z + a) * n + z
+    out = np.multiply(z, np.float32(cfg.axial_b), out=u)
+    out *= z
+    out += np.float32(cfg.axial_a)
+    out *= _window(_normal_table(), z.shape, rng)
     out += z
-    keep &= (out >= depth_min) & (out <= depth_max)
+    keep &= out >= depth_min
+    keep &= out <= depth_max
     if cfg.quantum > 0:
         q = np.float32(cfg.quantum)
-        out = np.rint(out / q) * q
-    out[~keep] = 0.0
-    return out.astype(np.float32, copy=False)
+        np.divide(out, q, out=out)
+        np.rint(out, out=out)
+        out *= q
+    np.logical_not(keep, out=keep)
+    out[keep] = 0.0
+    return out
 
 
 def clean_depth(depth: np.ndarray, depth_min: float, depth_max: float, quantum: float = 0.0) -> np.ndarray:
@@ -162,8 +207,16 @@ def clean_depth(depth: np.ndarray, depth_min: float, depth_max: float, quantum: 
 def apply_color_noise(rgb: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
     gain = 1.0 + cfg.gain_sigma * float(rng.standard_normal())
     # the gain as a lookup table on the 256 grey levels, then the integer per-pixel noise
-    lut = np.clip(np.rint(np.arange(256) * gain), 0, 255).astype(np.int16)
-    noisy = np.take(lut, rgb)
+    lut = np.clip(np.rint(np.arange(256) * gain), 0, 255).astype(np.uint8)
+    a = np.ascontiguousarray(rgb, dtype=np.uint8)
+    if a.size % 2 == 0 and np.little_endian:
+        # the same table on byte pairs (a uint16 view: lo + 256 * hi -> lut[lo] + 256 * lut[hi]),
+        # half the lookups
+        pairs = (lut[:, None].astype(np.uint16) << 8 | lut[None, :]).reshape(-1)
+        gained = np.take(pairs, a.reshape(-1).view(np.uint16)).view(np.uint8).reshape(a.shape)
+    else:
+        gained = np.take(lut, a)
+    noisy = gained.astype(np.int16)
     noisy += _window(_color_table(cfg.color_sigma), rgb.shape, rng)
     np.clip(noisy, 0, 255, out=noisy)
     return noisy.astype(np.uint8)

@@ -10,6 +10,7 @@ with Workcell(SimConfig(seed=0)) as wc:
 
 from __future__ import annotations
 
+import os
 import pkgutil
 import tempfile
 import threading
@@ -25,6 +26,7 @@ from pybullet_utils import bullet_client
 
 from sim_bridge.core import catalogue as cat
 from sim_bridge.core.camera import CameraConfig, view_gl
+from sim_bridge.core.egl_shadows import set_shadow_map
 from sim_bridge.core.noise import NoiseConfig, apply_color_noise, apply_depth_noise, clean_depth
 from sim_bridge.core.robot import EE_LINK, HAND_LINK, NAMES, Panda, PandaConfig, low_poly_urdf
 from workcell.errors import ConfigError, SimError
@@ -63,6 +65,15 @@ class SimConfig:
     (draw the Panda with its collision meshes: coarser look, ~25 ms less per 640x480 frame).
     egl_reconnect_every: with the EGL renderer, start a fresh pybullet client every n
     resets (the plugin does not free the graphics of removed bodies).
+    egl_shadow_map: keep the EGL plugin's shadow map (False: switched off, see
+    sim_bridge.core.egl_shadows: about half the CPU of a 640x480 llvmpipe frame, no cast
+    shadows and no false dark band on the far table; geometry, depth and masks the same
+    but for a few silhouette pixels). ``egl_shadows`` on the Workcell says what happened.
+    render_threads: llvmpipe rasteriser threads (sets LP_NUM_THREADS before the EGL plugin
+    first loads in this process; later workcells share that display and its setting).
+    None = leave the environment alone (Mesa's default: one thread per CPU); 0 = rasterise
+    in the thread that renders: the least CPU per frame, the better choice when the cores
+    are shared; 1-2 lower the wall time of a frame on free cores.
     """
 
     seed: int = 0
@@ -81,6 +92,8 @@ class SimConfig:
     egl_reconnect_every: int = 20
     static_tolerance: float = 1e-4
     robot_meshes: str = "visual"
+    egl_shadow_map: bool = False
+    render_threads: int | None = None
     panda: PandaConfig = field(default_factory=PandaConfig)
 
     def validate(self) -> None:
@@ -88,6 +101,8 @@ class SimConfig:
             raise ConfigError(f"renderer must be one of {RENDERERS}, got {self.renderer!r}")
         if self.robot_meshes not in ("visual", "collision"):
             raise ConfigError(f"robot_meshes must be 'visual' or 'collision', got {self.robot_meshes!r}")
+        if self.render_threads is not None and not 0 <= self.render_threads <= 16:
+            raise ConfigError(f"render_threads must be None or in [0, 16], got {self.render_threads}")
         if not 0 < self.time_step <= 0.05:
             raise ConfigError("time_step must be in (0, 0.05] s")
         lo, hi = self.n_objects_range
@@ -195,6 +210,7 @@ class Workcell:
         self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
         self.renderer_name = "tiny"
+        self.egl_shadows = "n/a (tiny renderer)"
         self._renderer_flag = pybullet.ER_TINY_RENDERER
         self._resets_since_connect = 0
         if self.cfg.renderer in ("auto", "egl"):
@@ -210,6 +226,8 @@ class Workcell:
                 return
             egl = pkgutil.get_loader("eglRenderer")
             plugin = -1
+            if self.cfg.render_threads is not None:  # read by Mesa when the plugin makes its EGL display
+                os.environ["LP_NUM_THREADS"] = str(int(self.cfg.render_threads))
             if egl is not None:
                 plugin = self.client.loadPlugin(egl.get_filename(), "_eglRendererPlugin")
             if plugin < 0:
@@ -219,6 +237,10 @@ class Workcell:
                                    "use renderer='tiny'")
                 return
             _EGL_LIVE[0] += 1
+            # set both ways: the loaded plugin keeps the flag an earlier Workcell wrote
+            want = bool(self.cfg.egl_shadow_map)
+            done, why = set_shadow_map(egl.get_filename(), want)
+            self.egl_shadows = ("on" if want else "off") if done else f"unknown, left as loaded ({why})"
         self.renderer_name = "egl"
         self._renderer_flag = pybullet.ER_BULLET_HARDWARE_OPENGL
 
@@ -481,7 +503,8 @@ class Workcell:
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
         """(rgb uint8, clean depth float32 m (0 = nothing within far), segmentation int32
         (pybullet body uid, -1 none; None when not asked for), T_world_camera) without noise.
-        The segmentation is a second render pass on the EGL path (about 45% of the time)."""
+        The segmentation is a second render pass on the EGL path (25-40 ms of CPU per 640x480
+        frame on llvmpipe with the detailed Panda in view)."""
         with self.lock:
             cam = camera or self.cfg.camera
             cam.validate()
