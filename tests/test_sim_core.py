@@ -199,27 +199,29 @@ def test_one_egl_workcell_per_process(wc):
     assert wc.render(camera=CameraConfig.d435(64, 48)).frame.rgb.any()
 
 
-def test_egl_shadow_map_is_off_and_only_changes_shading(wc):
-    """The EGL plugin's 4096x4096 shadow map is switched off by default (about half the
-    CPU of a llvmpipe frame): the same geometry and masks, only the shading differs."""
+def test_egl_shadow_map_switch_only_changes_shading(wc):
+    """The EGL plugin's 4096x4096 shadow map (about half the CPU of a llvmpipe frame) is kept by
+    the core library's default (the datasets' look) and can be switched off (the node's default):
+    the same geometry and masks, only the shading differs."""
     import pkgutil
 
     from sim_bridge.core.egl_shadows import set_shadow_map
 
     if wc.renderer_name != "egl":
         pytest.skip("the EGL renderer is not available here")
-    assert wc.egl_shadows == "off"
+    assert wc.egl_shadows == "on"
     path = pkgutil.get_loader("eglRenderer").get_filename()
     wc.reset(seed=5, n_objects=3)
     cam = CameraConfig.d435(160, 120)
     reuse = wc.cfg.reuse_static_renders
     wc.cfg.reuse_static_renders = False
     try:
+        assert set_shadow_map(path, False)[0]
         off = wc.render_raw(cam)
         assert set_shadow_map(path, True) == (True, "on")
         on = wc.render_raw(cam)
     finally:
-        assert set_shadow_map(path, False)[0]
+        assert set_shadow_map(path, True)[0]
         wc.cfg.reuse_static_renders = reuse
     assert np.array_equal(off[2], on[2])  # segmentation
     assert np.mean(off[1] != on[1]) < 0.01  # depth: at most a few silhouette pixels

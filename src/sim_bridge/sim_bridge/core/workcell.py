@@ -65,7 +65,9 @@ class SimConfig:
     (draw the Panda with its collision meshes: coarser look, ~25 ms less per 640x480 frame).
     egl_reconnect_every: with the EGL renderer, start a fresh pybullet client every n
     resets (the plugin does not free the graphics of removed bodies).
-    egl_shadow_map: keep the EGL plugin's shadow map (False: switched off, see
+    egl_shadow_map: keep the EGL plugin's shadow map (True, the default here: the datasets the
+    shipped models were trained and evaluated on were rendered with it; the sim_bridge node
+    defaults to False for its camera rate. False: switched off, see
     sim_bridge.core.egl_shadows: about half the CPU of a 640x480 llvmpipe frame, no cast
     shadows and no false dark band on the far table; geometry, depth and masks the same
     but for a few silhouette pixels). ``egl_shadows`` on the Workcell says what happened.
@@ -92,7 +94,7 @@ class SimConfig:
     egl_reconnect_every: int = 20
     static_tolerance: float = 1e-4
     robot_meshes: str = "visual"
-    egl_shadow_map: bool = False
+    egl_shadow_map: bool = True
     render_threads: int | None = None
     panda: PandaConfig = field(default_factory=PandaConfig)
 
