@@ -276,3 +276,72 @@ def test_config_overrides_and_background_resolution():
     model = Apex(cfg)
     assert model.background.decode(torch.zeros(2, cfg.z_bg_dim)).shape == (2, 3, cfg.image_size, cfg.image_size)
     assert torch.isfinite(model(_video(cfg, 1, 2))["loss"])
+
+
+def test_discovery_dropout_only_in_training_after_the_first_frame():
+    """disc_dropout: in training, a dropped frame has no discovered object present (only propagation can
+    explain it); the first frame of a clip and inference keep discovery."""
+    with pytest.raises(ConfigError):
+        get_preset("test", disc_dropout=1.0)
+    cfg = get_preset("test", disc_dropout=0.999)
+    P = cfg.max_objects
+    model = Apex(cfg)
+    x = _video(cfg, 2, 3)
+    model.train()
+    state = model.init_state(2)
+    out0, state = model.step(x[:, 0], state, tau=0.5)
+    out1, _ = model.step(x[:, 1], state, tau=0.5)
+    assert out0.pres_prob[:, P:].max() > 0.01  # first frame: discovery runs
+    assert out1.pres_prob[:, P:].max() < 1e-6  # later frames: dropped
+    model.eval()
+    with torch.no_grad():
+        state = model.init_state(2)
+        _, state = model.step(x[:, 0], state, sample=False)
+        out1e, _ = model.step(x[:, 1], state, sample=False)
+    assert out1e.pres_prob[:, P:].max() > 0.01  # inference never drops discovery
+    assert torch.isfinite(model.train()(x)["loss"])
+
+
+def test_residual_propagation_starts_by_repeating_the_object():
+    """prop_residual: before training, a carried object keeps its box and z_what (posterior means) and its
+    latents cost no KL against the residual prior, so carrying is not dearer than re-discovering."""
+    cfg = get_preset("test", prop_residual=True)
+    P = cfg.max_objects
+    model = Apex(cfg).eval()
+    x = _video(cfg, 1, 2)
+    with torch.no_grad():
+        state = model.init_state(1)
+        _, state = model.step(x[:, 0], state, sample=False)
+        state.pres = torch.ones_like(state.pres)  # every slot carried
+        out, _ = model.step(x[:, 1], state, sample=False)
+        assert torch.allclose(out.box[:, :P], state.box, atol=1e-6)
+        assert torch.allclose(out.z_what[:, :P], state.z_what, atol=1e-6)
+        from apex_tracker.model import gaussian_kl, split_gaussian
+
+        h = torch.randn(3, cfg.rnn_hidden)
+        w_mu, w_std = split_gaussian(model.prop_where_head(h))
+        q_mu, q_std = split_gaussian(model.prop_what_head(h))
+        zw = torch.randn(3, cfg.z_what_dim)
+        p_mu, p_std = split_gaussian(model.prior_prop_res(torch.cat([zw, torch.rand(3, 4)], -1)))
+        p_mu = p_mu + torch.cat([torch.zeros(3, 4), zw], -1)
+        kl = gaussian_kl(torch.cat([w_mu, zw + q_mu], -1), torch.cat([w_std, q_std], -1), p_mu, p_std, False)
+        assert kl.abs().max() < 1e-5
+
+
+def test_propagated_presence_by_mask_mass():
+    """prop_keep_by_mass: a carried object is present (q = 1) whatever the presence RNN says; only the
+    mask-mass filter can drop it. Refused without a mass filter."""
+    with pytest.raises(ConfigError):
+        get_preset("test", prop_keep_by_mass=True)
+    cfg = get_preset("test", prop_keep_by_mass=True, filter_min_mass=1.0, prop_residual=True)
+    P = cfg.max_objects
+    model = Apex(cfg).eval()
+    with torch.no_grad():
+        model.pres_head.weight.zero_()
+        model.pres_head.bias.fill_(-20.0)  # the presence RNN says: gone
+        x = _video(cfg, 1, 2)
+        state = model.init_state(1)
+        _, state = model.step(x[:, 0], state, sample=False)
+        state.pres = torch.tensor([[1.0] + [0.0] * (P - 1)])
+        out, _ = model.step(x[:, 1], state, sample=False)
+    assert out.pres_prob[0, 0] == 1.0 and (out.pres_prob[0, 1:P] == 0).all()

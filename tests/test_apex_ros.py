@@ -137,7 +137,8 @@ def test_node_tracks_a_pushed_object_over_dds() -> None:
             node.destroy_node()
             rclpy.shutdown(context=context)
     if not tracked:
-        # the node's mechanics above all passed; the shipped cpu checkpoint itself does not track
-        # (session 3: the arm is segmented, but re-discovered with new ids every frame; held-out MOTA -305,
-        # 6.5 ID switches per video: docs/apex.md). Declared, not hidden: XFAIL until a model tracks.
-        pytest.xfail(f"the shipped APEX checkpoint does not keep one track on the pushed object: labels {labels}")
+        # the node's mechanics above all passed; the shipped cpu checkpoint itself does not keep the pushed
+        # object as one track here (session 4: it tracks what it segments, 1.05 ID switches per held-out video,
+        # but misses 53 % of the object instances: docs/apex.md). Declared, not hidden: XFAIL until it does.
+        why = "is not segmented (background) in most frames" if track == 0 else "does not keep one track id"
+        pytest.xfail(f"with the shipped APEX checkpoint the pushed object {why}: labels {labels}")

@@ -51,6 +51,24 @@ class ApexConfig:
     filter_min_mass: float = 0.0
     # side (cells) of the background's low-resolution modulation image; 0 = H/4 (the first checkpoint)
     bg_mod_size: int = 0
+    # discovery dropout (training only, as SILOT, Crawford & Pineau 2020): on each frame after a clip's first,
+    # with this probability per clip, discovery is switched off (q(z_pres) of every cell 0), so only the
+    # propagated objects can explain the frame and propagation has to be learned. 0 = off (session 2-3)
+    disc_dropout: float = 0.0
+    # propagation warm-up (training only): q(z_pres) of a carried object is floored at
+    # keep_floor * (1 - it / keep_floor_iters), so that early in training propagated objects stay present and
+    # learn to follow their object instead of being switched off for a re-discovery. 0 = off (session 2-3)
+    keep_floor: float = 0.0
+    # residual propagation: a propagated object's z_what posterior mean is z_what_t-1 + delta and its box moves
+    # by a delta, both from heads initialised to zero, so that an untrained propagation starts by repeating the
+    # previous frame's object (the thesis's eq. 4.15 RNN posteriors, parameterised as residuals). False = the
+    # shared what-head of discovery (session 2-3)
+    prop_residual: bool = False
+    # propagated presence by mask mass alone: a carried object stays present (q(z_pres) = 1) until the
+    # object filtering drops it for explaining fewer than filter_min_mass pixels, instead of a learned
+    # q(z_pres | ...) from the presence RNN (the thesis). False = learned (session 2-3)
+    prop_keep_by_mass: bool = False
+    keep_floor_iters: int = 1000
     inclusive_kl: bool = False  # True: KL(p || q) for z_what / z_where as the thesis (sec. 4.3.4); see docs/apex.md
     # --- ablations (thesis Table 4.3) ---
     ablation: str = "none"  # one of ABLATIONS
@@ -111,6 +129,12 @@ class ApexConfig:
             raise ConfigError("grid and max_objects must be >= 1")
         if self.bg_mod_size and (self.bg_mod_size < 4 or self.bg_mod_size & (self.bg_mod_size - 1) or self.bg_mod_size > self.feat_size):
             raise ConfigError(f"bg_mod_size must be 0 or a power of two in [4, image_size/4], got {self.bg_mod_size}")
+        if self.prop_keep_by_mass and self.filter_min_mass <= 0:
+            raise ConfigError("prop_keep_by_mass needs filter_min_mass > 0 (otherwise nothing ever drops a carried object)")
+        if not 0.0 <= self.keep_floor < 1.0 or self.keep_floor_iters < 1:
+            raise ConfigError("keep_floor must be in [0, 1) and keep_floor_iters >= 1")
+        if not 0.0 <= self.disc_dropout < 1.0:
+            raise ConfigError("disc_dropout must be in [0, 1)")
         if self.filter_min_mass < 0:
             raise ConfigError("filter_min_mass must be >= 0")
         return self

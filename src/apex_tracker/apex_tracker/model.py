@@ -302,6 +302,18 @@ class Apex(nn.Module):
         self.what_head = nn.Linear(R, 2 * Dw)
         self.rnn_pres = nn.GRUCell(R + Dw + 1, R)
         self.pres_head = nn.Linear(R, 1)
+        if cfg.prop_residual:  # residual heads: zero at the start (no move, same z_what), small std
+            self.prop_where_head = nn.Linear(R, 8)
+            self.prop_what_head = nn.Linear(R, 2 * Dw)
+            # and a residual prior p(z_t | z_t-1) = N(z_t-1 + delta, std): at the start it equals the posterior, so
+            # that carrying an object costs no KL (a randomly initialised conditional prior charged every present
+            # propagated object ~100 nats more than a re-discovery, and propagation was switched off for good)
+            self.prior_prop_res = nn.Sequential(nn.Linear(Dw + 4, R), nn.CELU(), nn.Linear(R, 2 * (4 + Dw)))
+            for head, n in ((self.prop_where_head, 4), (self.prop_what_head, Dw), (self.prior_prop_res[2], 4 + Dw)):
+                nn.init.zeros_(head.weight)
+                nn.init.zeros_(head.bias)
+                with torch.no_grad():
+                    head.bias[n:].fill_(-2.0)  # softplus(-2) = 0.13
         # learned conditional priors p(z_t | z_<t) of propagated objects (eq. 4.5)
         self.prior_prop = nn.Sequential(nn.Linear(Dw + 4, R), nn.CELU(), nn.Linear(R, 2 * (Dw + 4)))
         # discovery (eq. 4.16-4.18)
@@ -359,7 +371,8 @@ class Apex(nn.Module):
 
     # ------------------------------------------------------------------------------------------
     def step(
-        self, x: Tensor, state: ApexState, tau: float = 0.5, sample: bool = True, need_loss: bool = True
+        self, x: Tensor, state: ApexState, tau: float = 0.5, sample: bool = True, need_loss: bool = True,
+        keep_floor: float = 0.0,
     ) -> tuple[FrameOutput, ApexState]:
         """One frame. x (B, 3, H, W) in [0, 1]. ``sample``: relaxed Bernoulli / reparameterised draws
         (training); otherwise posterior means and hard presence (inference). ``need_loss=False`` skips
@@ -382,7 +395,8 @@ class Apex(nn.Module):
         c_p = self._glimpse(e, x, box_sq, self.prop_enc).reshape(B * P, R)  # (B*P, R)
         zw_prev = state.z_what.reshape(B * P, Dw)
         h_where = self.rnn_where(torch.cat([c_p, zw_prev, box_prev.reshape(B * P, 4)], -1).float(), state.h_where.reshape(B * P, R))
-        where_mu, where_std = split_gaussian(self.where_head(h_where))  # (B*P, 4)
+        where_head = self.prop_where_head if cfg.prop_residual else self.where_head
+        where_mu, where_std = split_gaussian(where_head(h_where))  # (B*P, 4)
         z_where_p = draw(where_mu, where_std)
         bp = box_prev.reshape(B * P, 4)
         centre = (bp[:, :2] + cfg.max_shift * torch.tanh(z_where_p[:, :2])).clamp(-1.0, 1.0)
@@ -390,17 +404,29 @@ class Apex(nn.Module):
         box_p = torch.cat([centre, size_], -1).view(B, P, 4)
         g_p = self._glimpse(e, x, box_p, self.glimpse_enc).reshape(B * P, R)
         h_what = self.rnn_what(torch.cat([g_p, zw_prev], -1).float(), state.h_what.reshape(B * P, R))
-        what_mu, what_std = split_gaussian(self.what_head(h_what))
+        if cfg.prop_residual:
+            what_mu, what_std = split_gaussian(self.prop_what_head(h_what))
+            what_mu = zw_prev + what_mu
+        else:
+            what_mu, what_std = split_gaussian(self.what_head(h_what))
         z_what_p = draw(what_mu, what_std)  # (B*P, Dw)
         h_pres = self.rnn_pres(
             torch.cat([c_p, z_what_p, state.pres.reshape(B * P, 1)], -1).float(), state.h_pres.reshape(B * P, R)
         )
         pres_prev = state.pres.reshape(B * P)
         q_keep = torch.sigmoid(self.pres_head(h_pres).float().squeeze(-1))
+        if cfg.prop_keep_by_mass:  # presence of a carried object: kept; the mask-mass filter drops it
+            q_keep = torch.ones_like(q_keep)
+        elif keep_floor > 0 and sample:  # propagation warm-up (training): a carried object stays present
+            q_keep = keep_floor + (1.0 - keep_floor) * q_keep
         q_p = q_keep * pres_prev  # an object that was absent cannot come back through propagation
 
         # learned prior p(z_where_t, z_what_t | z_t-1) of propagated objects
-        pr_mu, pr_std = split_gaussian(self.prior_prop(torch.cat([zw_prev, bp], -1)))
+        if cfg.prop_residual:  # residual prior: where delta around 0, what around z_what_t-1
+            pr_mu, pr_std = split_gaussian(self.prior_prop_res(torch.cat([zw_prev, bp], -1)))
+            pr_mu = pr_mu + torch.cat([torch.zeros_like(bp), zw_prev], -1)
+        else:
+            pr_mu, pr_std = split_gaussian(self.prior_prop(torch.cat([zw_prev, bp], -1)))
         kl_prop_cont = gaussian_kl(
             torch.cat([where_mu, what_mu], -1), torch.cat([where_std, what_std], -1), pr_mu, pr_std, cfg.inclusive_kl
         )  # (B*P,)
@@ -441,6 +467,9 @@ class Apex(nn.Module):
             self.disc_proposal(torch.cat([cd, z_what_d.view(B, D, Dw), z_where_d], -1)).float().squeeze(-1)
         )
         q_d = p_proposal * p_context  # eq. 4.17, (B, D)
+        if cfg.disc_dropout > 0 and sample and self.training and not state.first:
+            keep_disc = (torch.rand(B, 1, device=x.device) >= cfg.disc_dropout).to(q_d.dtype)
+            q_d = q_d * keep_disc  # discovery dropout: this frame only propagation explains objects
         z_pres_d = relaxed_bernoulli(q_d, tau) if sample else (q_d > cfg.pres_threshold).float()
         dp_mu, dp_std = split_gaussian(self.prior_disc.expand(B * D, -1))
         kl_disc_cont = gaussian_kl(
@@ -610,8 +639,9 @@ class Apex(nn.Module):
         return m_hat * m_fg[:, None], m_fg  # eq. 4.11
 
     # ------------------------------------------------------------------------------------------
-    def forward(self, video: Tensor, tau: float = 0.5) -> dict[str, Tensor]:
-        """Training pass over a clip. video (B, T, 3, H, W) in [0, 1].
+    def forward(self, video: Tensor, tau: float = 0.5, keep_floor: float = 0.0) -> dict[str, Tensor]:
+        """Training pass over a clip. video (B, T, 3, H, W) in [0, 1]; keep_floor: the propagation warm-up's
+        floor on a carried object's presence probability (ApexConfig.keep_floor, annealed by the trainer).
         Returns the loss (negative ELBO + entropy loss, per frame and pixel) and its terms (means over batch)."""
         cfg = self.cfg
         B, T = video.shape[:2]
@@ -620,7 +650,7 @@ class Apex(nn.Module):
         n_present = video.new_zeros(())
         for t in range(T):
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-                out, state = self.step(video[:, t], state, tau=tau, sample=True)
+                out, state = self.step(video[:, t], state, tau=tau, sample=True, keep_floor=keep_floor)
             loglik = loglik + out.loglik
             kl = kl + out.kl
             ent = ent + out.entropy

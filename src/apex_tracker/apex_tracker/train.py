@@ -36,6 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="run directory (checkpoints, log)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--init", type=Path, help="start from the weights of this checkpoint (fine-tuning)")
+    p.add_argument("--reinit", action="append", default=[], metavar="MODULE",
+                   help="with --init: re-initialise this submodule (repeatable), e.g. --reinit pres_head --reinit rnn_pres")
     p.add_argument("--max-minutes", type=float, default=None, help="stop (with a checkpoint) after this wall time")
     p.add_argument("--iterations", type=int, default=None, help="override the preset's iteration count")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: the preset's)")
@@ -117,8 +119,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"resumed from {last} at iteration {it}")
     elif args.init is not None:
         ck = torch.load(args.init, map_location="cpu", weights_only=True)
-        model.load_state_dict(ck["state_dict"])
-        print(f"initialised from {args.init}")
+        missing, unexpected = model.load_state_dict(ck["state_dict"], strict=False)
+        new_heads = ("prop_where_head.", "prop_what_head.", "prior_prop_res.")  # modules a config switch adds (prop_residual)
+        bad = list(unexpected) + [k for k in missing if not k.startswith(new_heads)]
+        if bad:
+            raise CheckpointError(f"{args.init}: weights do not fit this config ({bad[:5]})")
+        for name in args.reinit:
+            sub = dict(model.named_modules()).get(name)
+            if sub is None or sub is model:
+                raise ConfigError(f"--reinit {name!r}: no such submodule of Apex")
+            for m in sub.modules():
+                if hasattr(m, "reset_parameters"):
+                    m.reset_parameters()
+        print(f"initialised from {args.init}" + (f", re-initialised {', '.join(args.reinit)}" if args.reinit else ""))
     else:
         # the static background: per-pixel median of (up to 2000) training frames (no labels involved)
         frames = np.concatenate([v.rgb[:: max(1, v.rgb.shape[0] // 4)] for v in train_videos[:500]])[:2000]
@@ -171,7 +184,8 @@ def run(args: argparse.Namespace) -> int:
                 print(f"rescan: {n} new training videos ({len(train_folder)} in all)")
         tau = cfg.tau_start + (cfg.tau_end - cfg.tau_start) * min(1.0, it / max(cfg.tau_anneal, 1))
         x = sample_clips(train_videos, cfg.batch_size, cfg.seq_len, rng)
-        terms = model(x, tau=tau)
+        floor = cfg.keep_floor * max(0.0, 1.0 - it / cfg.keep_floor_iters)
+        terms = model(x, tau=tau, keep_floor=floor)
         opt.zero_grad(set_to_none=True)
         terms["loss"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)

@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# Reproduce the shipped checkpoints on this 2-core CPU machine (no GPU).
+#
+#   scripts/reproduce_models.sh apex        # models/apex_cpu: 60 min + 52 min of training (one core)
+#   scripts/reproduce_models.sh dreamup3d   # models/dreamup3d_cpu: about 75 min of training (one core)
+#   scripts/reproduce_models.sh --help
+#
+# Data are generated first when missing (pushing: 800/40/100 videos, about 27 min with one worker;
+# tabletop: 2000/200/200 scenes, about 13 min with two workers). Runs go to runs/repro_*; the result
+# is written to models/<name>_repro (the shipped models/ are not touched). Wall times are the
+# --max-minutes of the shipped runs, so a busier machine gets fewer iterations in the same time.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+usage() { sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; }
+[[ $# -eq 1 ]] || { usage; exit 2; }
+WC=.venv/bin/workcell
+PY=.venv/bin/python
+JEMALLOC=$(ls /usr/lib/*-linux-gnu/libjemalloc.so.2 2>/dev/null | head -n1 || true)
+export LD_PRELOAD=${JEMALLOC}
+[[ -x $WC ]] || make setup
+
+case "$1" in
+  -h|--help) usage ;;
+  apex)
+    for split in train:800 val:40 test:100; do
+      s=${split%%:*} n=${split##*:}
+      [[ -f data/pushing/$s/DONE ]] || $WC dataset generate pushing --out data/pushing --split "$s" --scenes "$n" --workers 1
+    done
+    # stage 1: the cpu preset (session 3's shipped model)
+    $WC train apex --config cpu --data data/pushing --out runs/repro_apex_stage1 --threads 1 --max-minutes 60 --resume
+    # stage 2: residual propagation, propagated presence by mask mass, fine-tuned from stage 1
+    $WC train apex --config cpu --data data/pushing --out runs/repro_apex_stage2 --init runs/repro_apex_stage1/best.pt \
+      --set prop_residual=true --set prop_keep_by_mass=true --threads 1 --max-minutes 52
+    $PY -m apex_tracker.evaluate --checkpoint runs/repro_apex_stage2/best.pt --data data/pushing --split test \
+      --out runs/repro_apex_stage2/eval_test.json
+    $PY -m apex_tracker.card --run runs/repro_apex_stage2 --out models/apex_cpu_repro \
+      --eval runs/repro_apex_stage2/eval_test.json --data data/pushing --test test \
+      --command "scripts/reproduce_models.sh apex"
+    ;;
+  dreamup3d)
+    [[ -f data/tabletop/test/DONE ]] || $WC dataset generate tabletop --out data/tabletop --split all --workers 2
+    $WC train dreamup3d --config cpu --data data/tabletop --out runs/repro_dreamup3d_cpu --workers 1 --resume
+    # the shipped checkpoint is the run's last one (its 20,000 iterations)
+    $PY -m dreamup3d_perception.card --run runs/repro_dreamup3d_cpu --which last --out models/dreamup3d_cpu_repro \
+      --data data/tabletop --command "scripts/reproduce_models.sh dreamup3d"
+    # the inference options chosen on val (benchmarks/dreamup3d_val_sweep.py); weights unchanged
+    $PY -m dreamup3d_perception.checkpoint models/dreamup3d_cpu_repro --set completion_seeds=2 --set completion_max_dist_m=0.05
+    $WC evaluate data/tabletop --pred dreamup3d --option checkpoint=models/dreamup3d_cpu_repro/model.pt --split test \
+      -o reports/repro_dreamup3d_tabletop_test
+    ;;
+  *) usage; exit 2 ;;
+esac
