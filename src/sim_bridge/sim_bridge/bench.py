@@ -37,6 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also write PNG figures (catalogue, a push episode, depth noise)")
     parser.add_argument("--seconds", type=float, default=12.0, help="measuring time per ROS rate case")
     parser.add_argument("--resolutions", default="640x480,424x240", help="resolutions of the ROS rate cases")
+    parser.add_argument("--render-threads", default="", metavar="N,N",
+                        help="also time the node's 640x480 defaults with these llvmpipe thread counts (-1 = Mesa's default)")
     parser.add_argument("--renderers", default="egl,tiny", help="renderers to time")
     parser.add_argument("--seed", type=int, default=2_000_000, help="first scene seed (test range)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="results directory")
@@ -267,7 +269,7 @@ def free_target(poses: list, index: int, min_other: float = 0.22) -> np.ndarray:
 
 
 def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: int, robot_meshes: str = "visual",
-                   gt_subscriber: bool = False, shadow_map: bool = False, render_threads: int = 0) -> dict:
+                   gt_subscriber: bool = False, shadow_map: bool = False, render_threads: int = -1) -> dict:
     """One node configuration: idle and arm-moving rates. ``gt_subscriber``: this process
     also subscribes to /sim/ground_truth/* (the node renders the masks only then)."""
     import rclpy
@@ -377,7 +379,7 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: in
     return out
 
 
-def bench_ros_rate(resolutions: list[str], seconds: float, out: Path) -> dict:
+def bench_ros_rate(resolutions: list[str], seconds: float, out: Path, thread_counts: tuple[int, ...] = ()) -> dict:
     from workcell.env import apply_ros_environment
 
     apply_ros_environment()
@@ -389,7 +391,12 @@ def bench_ros_rate(resolutions: list[str], seconds: float, out: Path) -> dict:
         cases.append(_ros_rate_case("640x480", seconds, 15.0, 1, gt_subscriber=True, shadow_map=True,
                                     render_threads=-1))
         cases.append(_ros_rate_case("640x480", seconds, 15.0, 3, "collision", gt_subscriber=True))
-    data = {"benchmark": "camera_rate", "command": f"workcell bench sim --pick-place 0 --no-render --resolutions {','.join(resolutions)}",
+        # the node's defaults with other llvmpipe thread counts (--render-threads)
+        cases += [_ros_rate_case("640x480", seconds, 15.0, 1, render_threads=n) for n in thread_counts]
+    cmd = f"workcell bench sim --pick-place 0 --no-render --resolutions {','.join(resolutions)}"
+    if thread_counts:
+        cmd += " --render-threads " + ",".join(str(n) for n in thread_counts)
+    data = {"benchmark": "camera_rate", "command": cmd,
             "target_hz": 15.0, "cases": cases, "machine": machine,
             "explain": "the node (own process) renders at rate_hz=15 of simulated time with real_time_factor 1; this "
                        "process counts colour messages (and colour/depth/camera_info triples with equal stamps) and, "
@@ -438,5 +445,6 @@ def run(args: argparse.Namespace) -> int:
     if args.pick_place:
         bench_pick_place(args.pick_place, args.seed, args.out)
     if args.ros:
-        bench_ros_rate([r for r in args.resolutions.split(",") if r], args.seconds, args.out)
+        threads = tuple(int(n) for n in args.render_threads.split(",") if n.strip())
+        bench_ros_rate([r for r in args.resolutions.split(",") if r], args.seconds, args.out, threads)
     return 0
