@@ -22,5 +22,5 @@
     render_scale: 1.0          # render smaller and upsample (nearest): faster, less detail
     robot_meshes: visual       # visual | collision (coarse Panda, faster to draw)
     egl_shadow_map: false      # true = the EGL plugin's shadow map (cast shadows, ~2x CPU per frame)
-    render_threads: -1         # llvmpipe threads (LP_NUM_THREADS); -1 = Mesa default (one per CPU)
+    render_threads: 0          # llvmpipe threads (LP_NUM_THREADS); -1 = Mesa default (one per CPU)
     home_after_pick_place: true  # the arm returns home (out of the camera view) after each pick-and-place

@@ -41,7 +41,7 @@ launch:
     description: "draw the Panda with its visual (detailed) or collision (coarse, faster) meshes"
 - arg:
     name: render_threads
-    default: "-1"
+    default: "0"
     description: "llvmpipe rasteriser threads (-1 = Mesa default, one per CPU; 0 = in the rendering thread)"
 - arg:
     name: egl_shadow_map

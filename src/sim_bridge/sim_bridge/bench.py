@@ -269,7 +269,7 @@ def free_target(poses: list, index: int, min_other: float = 0.22) -> np.ndarray:
 
 
 def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: int, robot_meshes: str = "visual",
-                   gt_subscriber: bool = False, shadow_map: bool = False, render_threads: int = -1) -> dict:
+                   gt_subscriber: bool = False, shadow_map: bool = False, render_threads: int = 0) -> dict:
     """One node configuration: idle and arm-moving rates. ``gt_subscriber``: this process
     also subscribes to /sim/ground_truth/* (the node renders the masks only then)."""
     import rclpy

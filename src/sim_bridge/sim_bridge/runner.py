@@ -53,9 +53,9 @@ class BridgeConfig:
     egl_shadow_map: keep the EGL plugin's 4096x4096 shadow map (off by default: about half
     the CPU of a frame on llvmpipe; see sim_bridge.core.egl_shadows).
     render_threads: Mesa llvmpipe rasteriser threads for the EGL renderer (LP_NUM_THREADS):
-    -1 = Mesa's default (one per CPU; the default: on the idle 2-core machine it reached 15 Hz
-    at 640x480 with the arm moving, 0 did 14.4-14.7), 0 = rasterise in the rendering thread
-    (cheaper when other jobs keep the cores busy); see docs/sim_bridge.md for the measurements.
+    -1 = Mesa's default (one per CPU), 0 = rasterise in the rendering thread (the default: it
+    costs the least CPU when other jobs keep the cores busy, and on the idle machine the count
+    made no difference beyond noise); see docs/sim_bridge.md for the measurements.
     home_after_pick_place: after every pick-and-place that got past planning, the arm goes back
     to its home pose, out of the stand camera's view, before the action returns.
     """
@@ -81,7 +81,7 @@ class BridgeConfig:
     render_scale: float = 1.0
     robot_meshes: str = "visual"
     egl_shadow_map: bool = False
-    render_threads: int = -1
+    render_threads: int = 0
     home_after_pick_place: bool = True
 
     def validate(self) -> None:
