@@ -59,6 +59,7 @@ class ApexConfig:
     # keep_floor * (1 - it / keep_floor_iters), so that early in training propagated objects stay present and
     # learn to follow their object instead of being switched off for a re-discovery. 0 = off (session 2-3)
     keep_floor: float = 0.0
+    keep_floor_iters: int = 1000
     # residual propagation: a propagated object's z_what posterior mean is z_what_t-1 + delta and its box moves
     # by a delta, both from heads initialised to zero, so that an untrained propagation starts by repeating the
     # previous frame's object (the thesis's eq. 4.15 RNN posteriors, parameterised as residuals). False = the
@@ -68,7 +69,6 @@ class ApexConfig:
     # object filtering drops it for explaining fewer than filter_min_mass pixels, instead of a learned
     # q(z_pres | ...) from the presence RNN (the thesis). False = learned (session 2-3)
     prop_keep_by_mass: bool = False
-    keep_floor_iters: int = 1000
     inclusive_kl: bool = False  # True: KL(p || q) for z_what / z_where as the thesis (sec. 4.3.4); see docs/apex.md
     # --- ablations (thesis Table 4.3) ---
     ablation: str = "none"  # one of ABLATIONS

@@ -306,8 +306,8 @@ class Apex(nn.Module):
             self.prop_where_head = nn.Linear(R, 8)
             self.prop_what_head = nn.Linear(R, 2 * Dw)
             # and a residual prior p(z_t | z_t-1) = N(z_t-1 + delta, std): at the start it equals the posterior, so
-            # that carrying an object costs no KL (a randomly initialised conditional prior charged every present
-            # propagated object ~100 nats more than a re-discovery, and propagation was switched off for good)
+            # that carrying an object costs no KL (a randomly initialised conditional prior makes every present
+            # propagated object dearer than a re-discovery)
             self.prior_prop_res = nn.Sequential(nn.Linear(Dw + 4, R), nn.CELU(), nn.Linear(R, 2 * (4 + Dw)))
             for head, n in ((self.prop_where_head, 4), (self.prop_what_head, Dw), (self.prior_prop_res[2], 4 + Dw)):
                 nn.init.zeros_(head.weight)

@@ -403,8 +403,8 @@ def bench_ros_rate(resolutions: list[str], seconds: float, out: Path, thread_cou
                        "where 'GT subscribed', also subscribes to /sim/ground_truth/* (the node renders the "
                        "segmentation only while someone does: ground_truth_on_demand); node CPU ms/frame = CPU time "
                        "of the node process (all threads) per published frame, and 1000 / that (capped at 15) is the "
-                       "rate when the node has one core to itself (another job kept one of the two cores busy while "
-                       "these were measured: see the load average); renderer egl = pybullet's EGL plugin on Mesa "
+                       "rate when the node has one core to itself (other jobs may have shared the two cores: see the "
+                       "load average); renderer egl = pybullet's EGL plugin on Mesa "
                        "llvmpipe (software OpenGL), shadow map = the plugin's 4096x4096 shadow pass, llvmpipe threads "
                        "= LP_NUM_THREADS (-1 = Mesa's default, one per CPU)"}
     table = "\n".join(
