@@ -41,17 +41,22 @@ SETTINGS: dict[str, dict] = {
     "two_seeds_6cm": {"completion_seeds": 2, "completion_max_dist_m": 0.06},
     "three_seeds_5cm": {"completion_seeds": 3, "completion_max_dist_m": 0.05},
     "observed": {"box_rotation_from": "observed"},
+    # session 5: a finer completion grid at inference (voxels_infer; the training grid stays 8^3)
+    **{f"vox{v}": {"voxels_infer": v} for v in (12, 16)},
+    **{f"vox{v}_{int(d * 100)}cm": {"voxels_infer": v, "completion_max_dist_m": d} for v in (12, 16) for d in (0.03, 0.04)},
 }
 SHORT = ["default", "one_seed_4cm", "observed", "obpose"]
 
 
-def score(data: str, split: str, scenes: int, options: dict) -> dict:
+def score(data: str, split: str, scenes: int, options: dict, checkpoint: str | None = None) -> dict:
     from workcell.datasets.loader import frame_from_sample, load_split, objects_from_sample
     from workcell.metrics.boxes import Box3D, match_boxes
     from workcell.pipelines import make_pipeline
 
     opts = dict(options)
     mode = opts.pop("mode", "dreamup3d")
+    if checkpoint:
+        opts["checkpoint"] = checkpoint
     pipe = make_pipeline(mode, **opts)
     ious, ratios, rot, along = [], [], [], []
     t0 = time.perf_counter()
@@ -97,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenes", type=int, default=200)
     p.add_argument("--settings", default=",".join(SHORT), help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "dreamup3d_val_sweep"))
+    p.add_argument("--checkpoint", default=None, help="model.pt to sweep (default: the shipped models/dreamup3d_cpu)")
     args = p.parse_args(argv)
     import torch
     from tqdm import tqdm
@@ -107,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)
         return 2
-    rows = {n: score(args.data, args.split, args.scenes, SETTINGS[n]) for n in tqdm(names, desc="settings", unit="setting")}
+    rows = {n: score(args.data, args.split, args.scenes, SETTINGS[n], args.checkpoint) for n in tqdm(names, desc="settings", unit="setting")}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/dreamup3d_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])

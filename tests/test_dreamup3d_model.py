@@ -275,3 +275,40 @@ def test_inference_options_of_a_checkpoint_can_be_changed_and_others_are_refused
     assert main([str(tmp_path / "m"), "--set", "voxels=4"]) == 2
     assert main([str(tmp_path / "m"), "--set", "completion_seeds=1"]) == 0
     assert load_model(tmp_path / "m").cfg.object.completion_seeds == 1
+
+
+def test_fine_tune_from_a_checkpoint_with_jittered_shape_voxels(dataset, cfg, tmp_path):
+    """`workcell train dreamup3d --init CKPT --set train.voxel_jitter=true`: starts from the checkpoint's
+    weights, draws the shape voxels inside their cells (so the shape logits differ from the centres'),
+    and refuses malformed or unknown --set items."""
+    import argparse
+
+    from dreamup3d_perception import train
+    from workcell.errors import ConfigError
+
+    torch.manual_seed(0)
+    save_checkpoint(tmp_path / "init" / "model.pt", DreamUp3D(cfg))
+    p = argparse.ArgumentParser()
+    train.add_arguments(p)
+    args = p.parse_args(["--config", "test", "--data", str(dataset), "--out", str(tmp_path / "ft"), "--init",
+                         str(tmp_path / "init"), "--set", "train.voxel_jitter=true", "--max-iters", "3", "--workers", "1"])
+    assert train.run(args) == 0
+    tuned = load_model(tmp_path / "ft" / "last.pt")
+    assert tuned.cfg.train.voxel_jitter is True and tuned.cfg.train.max_iters == 3
+    # the jitter: one point inside each voxel, never outside its cell
+    cache = build_cache(dataset, "train", cfg)
+    batch = make_batch(cache, valid_items(cache)[:1], cfg, np.random.default_rng(0))
+    model = DreamUp3D(cfg)
+    emb = model.embed(batch, torch.Generator().manual_seed(0))
+    w = emb["masks"][..., 1:cfg.segmentation.n_slots + 1].permute(0, 2, 1)
+    g = model.voxel_grid + (torch.rand(model.voxel_grid.shape) - 0.5) * (2.0 / cfg.object.voxels)
+    centres, _ = model.shape_completion(batch, emb["feat"], w, emb["seeds"])
+    jittered, _ = model.shape_completion(batch, emb["feat"], w, emb["seeds"], g)
+    assert centres.shape == jittered.shape and not torch.allclose(centres, jittered)
+    for bad in (["train.voxel_jitter=maybe"], ["nosuch.field=1"], ["train.lr"], ["object.nosuch=2"]):
+        c = get_preset("test")
+        with pytest.raises(ConfigError):
+            train.apply_overrides(c, bad)
+    c = get_preset("test")
+    train.apply_overrides(c, ["train.lr=2e-4", "object.voxels_infer=12", "backbone.channels=8,16"])
+    assert c.train.lr == 2e-4 and c.object.voxels_infer == 12 and c.backbone.channels == (8, 16)

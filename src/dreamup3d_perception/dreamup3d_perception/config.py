@@ -120,6 +120,7 @@ class TrainConfig:
     ckpt_every_s: float = 180.0
     val_scenes: int = 20
     grad_clip: float = 5.0
+    voxel_jitter: bool = False  # draw the shape voxels uniformly inside their cells each step (not at the centres), so a finer voxels_infer grid can be used
 
 
 @dataclass

@@ -198,12 +198,14 @@ class DreamUp3D(nn.Module):
     def fit_poses(self, batch: Batch, members: torch.Tensor, seeds: torch.Tensor, shape_logits: torch.Tensor | None,
                   level: int, refine: int, drop_observed: float = 0.0, rng: np.random.Generator | None = None,
                   reference: np.ndarray | None = None,
-                  extra_completions: list[tuple[torch.Tensor, torch.Tensor]] | None = None) -> SlotPoses:
+                  extra_completions: list[tuple[torch.Tensor, torch.Tensor]] | None = None,
+                  grid: torch.Tensor | None = None) -> SlotPoses:
         """Minimum-volume boxes of the observed (and completion) points of every slot.
 
         extra_completions: further (shape logits (B, S, V), seeds (B, S)) whose voxel grids are
         centred on other member points; their occupied voxels join the cloud (a denser completion
-        than one S^3 grid, see ObjectConfig.completion_seeds).
+        than one S^3 grid, see ObjectConfig.completion_seeds). grid: the (V, 3) canonical voxel
+        centres the shape logits were decoded at (default self.grid()).
         """
         ob, sg = self.cfg.object, self.cfg.segmentation
         rng = rng if rng is not None else np.random.default_rng(0)
@@ -219,7 +221,7 @@ class DreamUp3D(nn.Module):
         comp_ok = None
         if shape_logits is not None:
             half = ob.box_size_m / 2.0
-            grid = self.grid().cpu().numpy()[None, None] * half
+            grid = (self.grid() if grid is None else grid).cpu().numpy()[None, None] * half
             vox_l, ok_l = [], []
             for logits_j, seeds_j in [(shape_logits, seeds)] + list(extra_completions or []):
                 sp = torch.gather(batch.points, 1, seeds_j[..., None].expand(-1, -1, 3)).cpu().numpy()
@@ -292,15 +294,16 @@ class DreamUp3D(nn.Module):
     def _first_view(views: Views) -> Views:
         return Views(views.depth[:, :1], views.K[:, :1], views.T_cam_table[:, :1])
 
-    def shape_completion(self, batch: Batch, feat: torch.Tensor, w: torch.Tensor, seeds: torch.Tensor
-                         ) -> tuple[torch.Tensor, torch.Tensor]:
-        """e_k from the seed-centred canonical points (R = I) and the shape-GRAF logits at the S^3 voxels."""
+    def shape_completion(self, batch: Batch, feat: torch.Tensor, w: torch.Tensor, seeds: torch.Tensor,
+                         grid: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """e_k from the seed-centred canonical points (R = I) and the shape-GRAF logits at the voxels
+        grid (V, 3) in [-1, 1]^3 (default self.grid(): the S^3 centres)."""
         B, S, N = w.shape
         seed_pos = torch.gather(batch.points, 1, seeds[..., None].expand(-1, -1, 3))  # T_k = seed: (B, S, 3)
         eye = torch.eye(3, device=w.device).expand(B, S, 3, 3)
         p0 = self._canon(batch.points, seed_pos, eye)  # (B, S, N, 3)
         e_mu, _ = self.encode(self.shape_enc, p0, batch, feat, w)
-        vox = self.grid()[None, None].expand(B, S, -1, -1)  # canonical voxel centres (B, S, V, 3)
+        vox = (self.grid() if grid is None else grid)[None, None].expand(B, S, -1, -1)  # canonical voxel centres (B, S, V, 3)
         logits, _ = self.graf(self.shape_graf, e_mu, vox)
         return logits, seed_pos
 
@@ -314,9 +317,12 @@ class DreamUp3D(nn.Module):
         S = cfg.segmentation.n_slots
         w = masks[..., 1:S + 1].detach().permute(0, 2, 1)  # no_grad(m_k): (B, S, N)
         members = self.slot_members(masks.detach(), active)
-        shape_logits, seed_pos = self.shape_completion(batch, feat, w, seeds)  # (B, S, V)
+        grid = self.voxel_grid  # (V, 3) the S^3 voxel centres ...
+        if cfg.train.voxel_jitter:  # ... or one uniform point in each voxel, so the shape-GRAF learns between the centres
+            grid = grid + (torch.rand(grid.shape, generator=generator) - 0.5) * (2.0 / ob.voxels)
+        shape_logits, seed_pos = self.shape_completion(batch, feat, w, seeds, grid)  # (B, S, V)
         poses = self.fit_poses(batch, members, seeds, shape_logits if ob.shape_completion else None,
-                               ob.so3_level_train, 0)
+                               ob.so3_level_train, 0, grid=grid)
         R = torch.as_tensor(poses.R, dtype=torch.float32)
         T = torch.as_tensor(poses.T, dtype=torch.float32)
         valid = torch.as_tensor(poses.valid)
@@ -358,7 +364,7 @@ class DreamUp3D(nn.Module):
         bg_empty, _ = self.bg_graf(z_bg, batch.empty)
         l_empty_bg = occupancy(bg_empty).mean() / lc.rho_empty
         half = ob.box_size_m / 2.0
-        vox_world = seed_pos.detach()[:, :, None] + self.voxel_grid[None, None] * half  # (B, S, V, 3)
+        vox_world = seed_pos.detach()[:, :, None] + grid[None, None] * half  # (B, S, V, 3)
         Vn = vox_world.shape[2]
         free = free_space(vox_world.reshape(B, S * Vn, 3), batch.views).view(B, S, Vn)
         vox_obj_logit, _ = self.graf(self.obj_graf, z, torch.einsum(

@@ -10,6 +10,7 @@ against its ground-truth masks: evaluation only, never a training signal); check
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -25,7 +26,7 @@ from dreamup3d_perception.config import DreamUp3DConfig, check_compatible, get_p
 from dreamup3d_perception.data import load_or_build_cache, make_batch, scene_files, valid_items, view_frame
 from dreamup3d_perception.model import DreamUp3D
 from dreamup3d_perception.pipeline import DreamUp3DPipeline, PipelineConfig
-from workcell.errors import CheckpointError, InputError
+from workcell.errors import CheckpointError, ConfigError, InputError
 from workcell.metrics.segmentation import ari_fg, msc
 
 
@@ -40,6 +41,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--train-limit", type=int, default=None, help="use only the first N training scenes")
     p.add_argument("--workers", type=int, default=2, help="processes for the one-off preprocessing cache")
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the preset's)")
+    p.add_argument("--init", type=Path, default=None,
+                   help="start from the weights of this checkpoint (fine-tuning; its config must match the preset's network)")
+    p.add_argument("--lr", type=float, default=None, help="override the preset's learning rate")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a config field (repeatable), e.g. --set train.voxel_jitter=true --set object.voxels_infer=16")
+
+
+def apply_overrides(cfg: DreamUp3DConfig, items: list[str]) -> None:
+    """``SECTION.KEY=VALUE`` strings -> typed overrides of cfg in place (the field's current type decides the parsing)."""
+    for item in items:
+        key, sep, val = item.partition("=")
+        sec, dot, name = key.partition(".")
+        part = getattr(cfg, sec, None) if dot else None
+        if not sep or part is None or not dataclasses.is_dataclass(part) or not hasattr(part, name):
+            raise ConfigError(f"--set {item!r}: expected SECTION.KEY=VALUE with a field of DreamUp3DConfig, e.g. train.lr=2e-4")
+        old = getattr(part, name)
+        try:
+            if isinstance(old, bool):
+                if val.lower() not in ("1", "0", "true", "false", "yes", "no", "on", "off"):
+                    raise ValueError(val)
+                new: object = val.lower() in ("1", "true", "yes", "on")
+            elif isinstance(old, tuple):
+                new = tuple(type(old[0])(v) for v in val.split(",")) if old else tuple(val.split(","))
+            else:
+                new = type(old)(val)
+        except ValueError as exc:
+            raise ConfigError(f"--set {item!r}: {val!r} is not a {type(old).__name__}") from exc
+        setattr(part, name, new)
 
 
 def validate(model: DreamUp3D, root: str, n_scenes: int, seed: int = 0) -> dict[str, float]:
@@ -75,6 +104,9 @@ def run(args: argparse.Namespace) -> int:
         cfg.train.max_iters = args.max_iters
     if args.seed is not None:
         cfg.train.seed = args.seed
+    if args.lr is not None:
+        cfg.train.lr = args.lr
+    apply_overrides(cfg, args.set)
     threads = args.threads or cfg.train.threads
     torch.set_num_threads(threads)
     out = Path(args.out)
@@ -101,6 +133,11 @@ def run(args: argparse.Namespace) -> int:
         rng = np.random.default_rng([seed, it])
         gen = torch.Generator().manual_seed(seed + it)
         print(f"resumed from {out / 'last.pt'} at iteration {it} (best val ARI-FG {best:.3f})")
+    elif args.init is not None:  # fine-tuning: weights only; a fresh optimiser, iterations from 0
+        payload = read_checkpoint(args.init)
+        check_compatible(DreamUp3DConfig.from_dict(payload["config"]), cfg)
+        model.load_state_dict(payload["state_dict"])
+        print(f"initialised from {args.init}")
     elif args.resume:
         print(f"no {out / 'last.pt'}: starting from scratch")
 
