@@ -253,3 +253,52 @@ def test_colour_noise_pair_table_equals_the_plain_table():
         ref = np.clip(np.rint(np.arange(256) * gain), 0, 255).astype(np.int16)[rgb]
         ref += _window(_color_table(cfg.color_sigma), shape, rng)
         assert np.array_equal(got, np.clip(ref, 0, 255).astype(np.uint8))
+
+
+def _arm_over_table(meshes: str, seed: int = 2_000_003):
+    """A clean 160x120 render (tiny renderer, so that the module's EGL workcell can stay
+    open) of a scene with the whole arm in view, reaching over the table."""
+    cam = CameraConfig.d435(160, 120).look_at([0.6, 0.9, 0.8], [-0.35, 0.0, 0.35])
+    with Workcell(SimConfig(camera=cam, renderer="tiny", robot_meshes=meshes)) as w:
+        w.reset(seed=seed, n_objects=3)
+        w.robot.reset(w.robot.ik([0.05, 0.1, 0.15], [1.0, 0.0, 0.0, 0.0]))
+        return w.render(noise=False)
+
+
+def test_decimated_robot_meshes_are_deterministic_and_look_like_the_visual_ones(tmp_path):
+    """robot_meshes="decimated": the visual OBJs simplified to about a fifth, every material
+    group kept, the same bytes on every build, and images close to the detailed meshes' (much
+    closer than the collision meshes'), with bit-identical renders for the same seed."""
+    from pathlib import Path
+
+    from sim_bridge.core.panda_meshes import VISUAL_MESHES, _decimated_objs, decimated_urdf, triangle_counts
+
+    a = Path(decimated_urdf(tmp_path / "a"))
+    _decimated_objs.cache_clear()  # rebuild from scratch: the same bytes
+    b = Path(decimated_urdf(tmp_path / "b"))
+    for name in VISUAL_MESHES:
+        ta = (a.parent / "panda_decimated" / f"{name}.obj").read_text()
+        assert ta == (b.parent / "panda_decimated" / f"{name}.obj").read_text()
+        orig = Path(decimated_urdf.__globals__["_root"]()) / "meshes" / "visual" / f"{name}.obj"
+        used = [ln.split()[1] for ln in ta.splitlines() if ln.startswith("usemtl ")]
+        assert used == [ln.split()[1] for ln in orig.read_text().splitlines() if ln.startswith("usemtl ")]
+    assert str(a.parent / "panda_decimated") in a.read_text() and "package://" not in a.read_text()
+    before, after = triangle_counts()
+    assert before > 100_000 and 0.15 * before < after < 0.25 * before
+
+    vis, dec, col = (_arm_over_table(m) for m in ("visual", "decimated", "collision"))
+    assert np.array_equal(dec.frame.rgb, _arm_over_table("decimated").frame.rgb)
+
+    def iou(x, y):
+        return (x.robot_mask & y.robot_mask).sum() / (x.robot_mask | y.robot_mask).sum()
+
+    def colour_diff(x, y):  # mean |RGB difference| on the robot's pixels
+        m = x.robot_mask | y.robot_mask
+        return np.abs(x.frame.rgb.astype(int) - y.frame.rgb.astype(int))[m].mean()
+
+    assert vis.robot_mask.sum() > 1500  # the arm is in view
+    assert iou(vis, dec) > 0.98 and iou(vis, dec) > iou(vis, col)
+    assert colour_diff(vis, dec) < 6.0 and colour_diff(vis, dec) < 0.5 * colour_diff(vis, col)
+    both = vis.robot_mask & dec.robot_mask
+    assert np.median(np.abs(vis.depth_clean - dec.depth_clean)[both]) < 0.002
+    assert (vis.instance_mask == dec.instance_mask).mean() > 0.99

@@ -21,10 +21,15 @@ def test_bridge_config_validates_parameters() -> None:
     from workcell.errors import ConfigError
 
     BridgeConfig().validate()
+    # the node draws the decimated Panda; the core library keeps the datasets' detailed meshes
+    assert BridgeConfig().robot_meshes == BridgeConfig().sim_config().robot_meshes == "decimated"
+    from sim_bridge.core import SimConfig
+
+    assert SimConfig().robot_meshes == "visual"
     assert set(PARAMETER_HELP) == set(BridgeConfig.__dataclass_fields__)
     for bad in ({"rate_hz": 0.0}, {"resolution": "huge"}, {"camera_mount": "ceiling"}, {"object_count": 9},
                 {"camera_eye": [0.0, 0.0]}, {"object_names": ["unicorn"]}, {"real_time_factor": -1.0},
-                {"renderer": "vulkan"}, {"object_set": "test"}, {"render_threads": -2}):
+                {"renderer": "vulkan"}, {"object_set": "test"}, {"render_threads": -2}, {"robot_meshes": "coarse"}):
         with pytest.raises(ConfigError):
             BridgeConfig(**bad).validate()
 

@@ -20,7 +20,7 @@
     ground_truth_on_demand: true  # mask pass + ground truth only while /sim/ground_truth/* has a subscriber
     ground_truth_every: 1      # segmentation + ground truth on every n-th frame
     render_scale: 1.0          # render smaller and upsample (nearest): faster, less detail
-    robot_meshes: visual       # visual | collision (coarse Panda, faster to draw)
+    robot_meshes: decimated    # decimated (visual meshes at 20 %, same colours) | visual (115k triangles) | collision (coarse, fastest)
     egl_shadow_map: false      # true = the EGL plugin's shadow map (cast shadows, ~2x CPU per frame)
     render_threads: 0          # llvmpipe threads (LP_NUM_THREADS); -1 = Mesa default (one per CPU)
     home_after_pick_place: true  # the arm returns home (out of the camera view) after each pick-and-place

@@ -37,8 +37,8 @@ launch:
     description: "render at this fraction of the resolution and upsample (nearest)"
 - arg:
     name: robot_meshes
-    default: "visual"
-    description: "draw the Panda with its visual (detailed) or collision (coarse, faster) meshes"
+    default: "decimated"
+    description: "draw the Panda with its visual (detailed, 115k triangles), decimated (visual meshes simplified to 20%, the node default) or collision (coarse, fastest) meshes"
 - arg:
     name: render_threads
     default: "0"

@@ -7,6 +7,9 @@
   Failures are counted by reason.
 - render (sim_render.json + .md): render + noise time per renderer and resolution, for a
   static scene (render reused, noise fresh) and a moving arm (full render every frame).
+- robot mesh fidelity (--fidelity; sim_mesh_fidelity.json + .md + .png): 640x480 renders of
+  one scene with robot_meshes decimated and collision against visual (colour, mask, depth
+  differences), optionally the render CPU of each setting, interleaved (--mesh-rounds).
 - camera rate over ROS (sim_camera_rate.json + .md): the node in its own process
   (ros_ws/launch/sim.launch.yaml), colour/depth/camera_info counted in this process,
   while physics runs idle and while a pick-and-place moves the arm.
@@ -39,7 +42,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resolutions", default="640x480,424x240", help="resolutions of the ROS rate cases")
     parser.add_argument("--render-threads", default="", metavar="N,N",
                         help="also time the node's 640x480 defaults with these llvmpipe thread counts (-1 = Mesa's default)")
+    parser.add_argument("--robot-meshes", default="", metavar="M,M",
+                        help="instead of the standard camera-rate rows, time the node's 640x480 defaults with these "
+                             "robot_meshes in this order (e.g. visual,decimated,visual,decimated: a paired comparison; "
+                             "the first case of a run tends to cost a few ms more per frame)")
     parser.add_argument("--renderers", default="egl,tiny", help="renderers to time")
+    parser.add_argument("--render-frames", type=int, default=10, metavar="N", help="frames per render timing case")
+    parser.add_argument("--mesh-rounds", type=int, default=0, metavar="N",
+                        help="with --fidelity: also time the CPU of a moving 640x480 frame per robot_meshes setting, "
+                             "the settings interleaved N rounds (a paired comparison on a shared machine)")
+    parser.add_argument("--fidelity", action=argparse.BooleanOptionalAction, default=False,
+                        help="compare 640x480 renders with robot_meshes decimated/collision against visual "
+                             "(sim_mesh_fidelity.json + .md, a PNG of the three)")
     parser.add_argument("--seed", type=int, default=2_000_000, help="first scene seed (test range)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="results directory")
 
@@ -177,7 +191,7 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
     rows = []
     machine = _machine()  # the load before the cases run
     cases = [(r, w, h, "visual", False) for r in renderers for w, h in ((640, 480), (424, 240), (320, 240), (128, 128))]
-    cases += [(r, 640, 480, "collision", False) for r in renderers]
+    cases += [(r, 640, 480, m, False) for r in renderers for m in ("decimated", "collision")]
     if "egl" in renderers:  # the EGL plugin's own default: its 4096x4096 shadow map on
         cases += [("egl", 640, 480, "visual", True), ("egl", 128, 128, "visual", True)]
     for renderer, w, h, meshes, shadow_map in cases:
@@ -218,7 +232,8 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
                              "moving_fps_if_cpu_free": round(1 / max(moving_cpu, 1e-6), 1),
                              "load_avg_1m": round(os.getloadavg()[0], 2)})
                 print(rows[-1])
-    data = {"benchmark": "render", "command": "workcell bench sim --pick-place 0 --no-ros", "frames": frames,
+    cmd = "workcell bench sim --pick-place 0 --no-ros" + (f" --render-frames {frames}" if frames != 10 else "")
+    data = {"benchmark": "render", "command": cmd, "frames": frames,
             "rows": rows, "machine": machine,
             "explain": "static: nothing moved, the last render is reused and only noise is drawn; moving: the arm moves "
                        "and 16 physics steps (one 15 Hz period) run between renders; cpu ms = CPU time of this process "
@@ -241,6 +256,128 @@ def bench_render(renderers: list[str], out: Path, frames: int = 10) -> dict:
 {data['explain']}.
 """
     _write(out, "sim_render", data, md)
+    return data
+
+
+# --- robot mesh fidelity ------------------------------------------------------------------------
+
+FIDELITY_VIEWS = {  # name: (camera eye, target): the node's stand camera and one that sees the whole arm
+    "stand": ([0.85, 0.0, 0.65], [0.0, 0.0, 0.0]),
+    "side": ([0.6, 0.9, 0.8], [-0.35, 0.0, 0.35]),
+}
+
+
+def _mesh_fidelity_row(ref, other) -> dict:
+    """Image differences of two clean SimFrames of the same scene (``ref``: visual meshes)."""
+    d = np.abs(ref.frame.rgb.astype(np.int16) - other.frame.rgb.astype(np.int16))  # (H, W, 3)
+    robot = ref.robot_mask | other.robot_mask
+    both = ref.robot_mask & other.robot_mask
+    dz = np.abs(ref.depth_clean.astype(np.float64) - other.depth_clean.astype(np.float64))[both]
+    return {"mean_abs_colour_diff": round(float(d.mean()), 3),
+            "mean_abs_colour_diff_robot_px": round(float(d[robot].mean()), 2),
+            "frac_px_differing": round(float((d.max(-1) > 0).mean()), 4),
+            "frac_px_differing_gt8": round(float((d.max(-1) > 8).mean()), 4),
+            "robot_px_ref": int(ref.robot_mask.sum()),
+            "robot_mask_iou": round(float(both.sum() / max(robot.sum(), 1)), 4),
+            "depth_abs_diff_robot_mm_median": round(1000 * float(np.median(dz)), 2),
+            "depth_abs_diff_robot_mm_p95": round(1000 * float(np.percentile(dz, 95)), 2),
+            "depth_abs_diff_robot_mm_mean": round(1000 * float(dz.mean()), 2)}
+
+
+def _mesh_cpu_round(meshes: str, frames: int, seed: int) -> dict:
+    """CPU ms per moving 640x480 frame from the node's stand camera, node settings (EGL,
+    shadow map off, llvmpipe in the rendering thread), the arm swinging over the table."""
+    from sim_bridge.core import CameraConfig, SimConfig, Workcell
+
+    cam = CameraConfig.d435(640, 480).look_at(*FIDELITY_VIEWS["stand"])
+    cfg = SimConfig(camera=cam, renderer="egl", robot_meshes=meshes, egl_shadow_map=False, render_threads=0)
+    with Workcell(cfg) as wc:
+        wc.reset(seed=seed, n_objects=3)
+        q0 = wc.robot.ik([0.05, 0.1, 0.2], [1.0, 0.0, 0.0, 0.0])
+        wc.robot.reset(q0)
+        wc.render(segmentation=False)
+        out = {}
+        for seg in (False, True):
+            cpu = []
+            for i in range(frames):
+                q = q0.copy()
+                q[0] += 0.25 * np.sin(i / 3)
+                wc.robot.set_arm(q)
+                wc.step(16)
+                c0 = time.process_time()
+                wc.render(segmentation=seg)
+                cpu.append(time.process_time() - c0)
+            out["with_masks" if seg else "no_masks"] = 1000 * float(np.median(cpu))
+    return out
+
+
+def bench_mesh_fidelity(out: Path, seed: int = 2_000_003, rounds: int = 0, frames: int = 10) -> dict:
+    """640x480 clean renders (EGL, shadow map off as in the node) of one scene with the arm
+    reaching over the table, robot_meshes visual vs decimated vs collision; with ``rounds``,
+    also the render CPU per moving frame of each setting, interleaved ``rounds`` times."""
+    from PIL import Image
+
+    from sim_bridge.core import CameraConfig, SimConfig, Workcell
+    from sim_bridge.core.panda_meshes import triangle_counts
+
+    shots: dict = {}
+    for view, (eye, target) in FIDELITY_VIEWS.items():
+        for meshes in ("visual", "decimated", "collision"):
+            cam = CameraConfig.d435(640, 480).look_at(eye, target)
+            with Workcell(SimConfig(camera=cam, renderer="egl", robot_meshes=meshes, egl_shadow_map=False)) as wc:
+                c0 = time.process_time()
+                wc.reset(seed=seed, n_objects=3)
+                reset_cpu = time.process_time() - c0
+                wc.robot.reset(wc.robot.ik([0.05, 0.1, 0.15], [1.0, 0.0, 0.0, 0.0]))
+                shots[view, meshes] = (wc.render(noise=False), reset_cpu)
+    rows = [{"view": view, "robot_meshes": m, **_mesh_fidelity_row(shots[view, "visual"][0], shots[view, m][0])}
+            for view in FIDELITY_VIEWS for m in ("decimated", "collision")]
+    timing: dict[str, list] = {m: [] for m in ("visual", "decimated", "collision")}
+    for _ in tqdm(range(rounds), desc="mesh CPU rounds", disable=not rounds):
+        for m in timing:
+            timing[m].append(_mesh_cpu_round(m, frames, seed))
+    cpu = {m: {k: round(float(np.median([r[k] for r in v])), 1) for k in ("no_masks", "with_masks")}
+           for m, v in timing.items() if v}
+    cpu_rounds = {m: [{k: round(x, 1) for k, x in r.items()} for r in v] for m, v in timing.items() if v}
+    before, after = triangle_counts()
+    cmd = "workcell bench sim --fidelity --no-render --no-ros --pick-place 0"
+    if rounds:
+        cmd += f" --mesh-rounds {rounds}" + (f" --render-frames {frames}" if frames != 10 else "")
+    data = {"benchmark": "mesh_fidelity", "command": cmd,
+            "render_cpu_ms_per_moving_frame": cpu, "render_cpu_rounds": cpu_rounds, "frames_per_round": frames,
+            "machine": _machine(),
+            "visual_mesh_triangles": before, "decimated_mesh_triangles": after,
+            "first_reset_cpu_s": {m: round(shots["stand", m][1], 2) for m in ("visual", "decimated", "collision")},
+            "rows": rows,
+            "explain": "one scene (seed 2000003, 3 objects), the arm by IK over the table, clean renders (no noise) at "
+                       "640x480 with the EGL renderer, shadow map off (the node's setting); differences against "
+                       "robot_meshes='visual': colour = mean |RGB difference| over all pixels (and over the pixels "
+                       "of either robot mask), fraction of pixels whose colour differs at all (and by more than 8), "
+                       "robot mask IoU, |depth difference| on the pixels both masks call robot; triangles = the "
+                       "visual meshes of the URDF (finger twice; links 0 and 7 are drawn with collision meshes in "
+                       "all settings); first_reset_cpu_s = CPU of the first reset (the decimated meshes are built "
+                       "there, once per process)"}
+    table = "\n".join(f"| {r['view']} | {r['robot_meshes']} | {r['mean_abs_colour_diff']} | {r['mean_abs_colour_diff_robot_px']} | "
+                      f"{r['frac_px_differing']} | {r['frac_px_differing_gt8']} | {r['robot_mask_iou']} | "
+                      f"{r['depth_abs_diff_robot_mm_median']} | {r['depth_abs_diff_robot_mm_p95']} |" for r in rows)
+    timing_md = (f"\nRender CPU ms per moving 640x480 frame (stand camera, node settings, median of {frames} frames, "
+                 f"median over {rounds} interleaved rounds; without / with the mask pass): {cpu}; load average at the "
+                 f"end {round(os.getloadavg()[0], 2)}.\n" if rounds else "")
+    md = f"""# Robot meshes: image fidelity against the visual meshes
+
+`{data['command']}`. Visual meshes {before} triangles, decimated {after}.
+
+| view | robot meshes | mean abs colour diff (all px) | mean abs colour diff (robot px) | px differing | px differing > 8 | robot mask IoU | depth diff robot median mm | depth diff robot p95 mm |
+|---|---|---|---|---|---|---|---|---|
+{table}
+
+First reset CPU s (builds the robot; decimated: the meshes too, once per process): {data['first_reset_cpu_s']}.
+{timing_md}
+{data['explain']}. Figure: sim_mesh_fidelity.png (visual, decimated, collision; side view).
+"""
+    _write(out, "sim_mesh_fidelity", data, md)
+    strip = np.concatenate([shots["side", m][0].frame.rgb for m in ("visual", "decimated", "collision")], axis=1)
+    Image.fromarray(strip).save(out / "sim_mesh_fidelity.png")
     return data
 
 
@@ -268,7 +405,7 @@ def free_target(poses: list, index: int, min_other: float = 0.22) -> np.ndarray:
     return np.array([0.0, -0.2])
 
 
-def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: int, robot_meshes: str = "visual",
+def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: int, robot_meshes: str = "decimated",
                    gt_subscriber: bool = False, shadow_map: bool = False, render_threads: int = 0) -> dict:
     """One node configuration: idle and arm-moving rates. ``gt_subscriber``: this process
     also subscribes to /sim/ground_truth/* (the node renders the masks only then)."""
@@ -379,23 +516,31 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: in
     return out
 
 
-def bench_ros_rate(resolutions: list[str], seconds: float, out: Path, thread_counts: tuple[int, ...] = ()) -> dict:
+def bench_ros_rate(resolutions: list[str], seconds: float, out: Path, thread_counts: tuple[int, ...] = (),
+                   meshes: tuple[str, ...] = ()) -> dict:
     from workcell.env import apply_ros_environment
 
     apply_ros_environment()
     machine = _machine()  # the load before the cases run
-    cases = [_ros_rate_case(res, seconds, 15.0, 1) for res in resolutions]  # the node's defaults
-    if "640x480" in resolutions:
+    if meshes:  # only the node's 640x480 defaults with these robot meshes, in this order
+        cases = [_ros_rate_case("640x480", seconds, 15.0, 1, m) for m in meshes]
+    else:
+        cases = [_ros_rate_case(res, seconds, 15.0, 1) for res in resolutions]  # the node's defaults
+    if "640x480" in resolutions and not meshes:
         cases.append(_ros_rate_case("640x480", seconds, 15.0, 1, gt_subscriber=True))
         # the settings before the shadow map and the thread count were tuned (the earlier 9.4 Hz)
-        cases.append(_ros_rate_case("640x480", seconds, 15.0, 1, gt_subscriber=True, shadow_map=True,
+        cases.append(_ros_rate_case("640x480", seconds, 15.0, 1, "visual", gt_subscriber=True, shadow_map=True,
                                     render_threads=-1))
+        # the node's defaults but the detailed meshes (the default before robot_meshes="decimated")
+        cases.append(_ros_rate_case("640x480", seconds, 15.0, 1, "visual"))
         cases.append(_ros_rate_case("640x480", seconds, 15.0, 3, "collision", gt_subscriber=True))
         # the node's defaults with other llvmpipe thread counts (--render-threads)
         cases += [_ros_rate_case("640x480", seconds, 15.0, 1, render_threads=n) for n in thread_counts]
     cmd = f"workcell bench sim --pick-place 0 --no-render --resolutions {','.join(resolutions)}"
     if thread_counts:
         cmd += " --render-threads " + ",".join(str(n) for n in thread_counts)
+    if meshes:
+        cmd += " --robot-meshes " + ",".join(meshes)
     data = {"benchmark": "camera_rate", "command": cmd,
             "target_hz": 15.0, "cases": cases, "machine": machine,
             "explain": "the node (own process) renders at rate_hz=15 of simulated time with real_time_factor 1; this "
@@ -430,21 +575,27 @@ Target: 15 Hz at 640x480 while physics runs.
 
 
 def run(args: argparse.Namespace) -> int:
+    from sim_bridge.core.workcell import ROBOT_MESHES
     from workcell.errors import ConfigError
 
-    if args.pick_place < 0 or args.seconds <= 0:
-        raise ConfigError("--pick-place must be >= 0 and --seconds > 0")
+    if args.pick_place < 0 or args.seconds <= 0 or args.render_frames < 1:
+        raise ConfigError("--pick-place must be >= 0, --seconds > 0 and --render-frames >= 1")
     if args.figures:
         from sim_bridge.figures import catalogue_figure, depth_figure, push_figure
 
         args.out.mkdir(parents=True, exist_ok=True)
         for make in (catalogue_figure, push_figure, depth_figure):
             print("wrote", make(args.out))
+    if args.fidelity:
+        bench_mesh_fidelity(args.out, rounds=args.mesh_rounds, frames=args.render_frames)
     if args.render:
-        bench_render([r for r in args.renderers.split(",") if r], args.out)
+        bench_render([r for r in args.renderers.split(",") if r], args.out, frames=args.render_frames)
     if args.pick_place:
         bench_pick_place(args.pick_place, args.seed, args.out)
     if args.ros:
         threads = tuple(int(n) for n in args.render_threads.split(",") if n.strip())
-        bench_ros_rate([r for r in args.resolutions.split(",") if r], args.seconds, args.out, threads)
+        meshes = tuple(m.strip() for m in args.robot_meshes.split(",") if m.strip())
+        if any(m not in ROBOT_MESHES for m in meshes):
+            raise ConfigError(f"--robot-meshes: each must be one of {ROBOT_MESHES}, got {args.robot_meshes!r}")
+        bench_ros_rate([r for r in args.resolutions.split(",") if r], args.seconds, args.out, threads, meshes)
     return 0

@@ -28,7 +28,7 @@ import numpy as np
 from sim_bridge.core import CameraConfig, NoiseConfig, SimConfig, Workcell
 from sim_bridge.core.camera import RESOLUTIONS, parse_resolution
 from sim_bridge.core.catalogue import OBJECT_SETS, lookup
-from sim_bridge.core.workcell import RENDERERS, SimFrame, finish_render
+from sim_bridge.core.workcell import RENDERERS, ROBOT_MESHES, SimFrame, finish_render
 from workcell.errors import ConfigError, SimError
 
 
@@ -49,7 +49,10 @@ class BridgeConfig:
     ground_truth_every: render the segmentation (and publish the ground truth) on every
     n-th frame only; the mask pass costs 25-40 ms of CPU per 640x480 EGL frame, so 2-3 buys rate.
     render_scale: render at this fraction of the resolution and upsample (nearest).
-    robot_meshes: "visual" (detailed) or "collision" (coarse Panda, faster to draw).
+    robot_meshes: "decimated" (the default: the visual meshes simplified to 20 % of their
+    triangles, 21k instead of 102k, same colours; see sim_bridge.core.panda_meshes), "visual"
+    (the URDF's detailed meshes, what the datasets were rendered with) or "collision"
+    (coarse Panda, the cheapest to draw).
     egl_shadow_map: keep the EGL plugin's 4096x4096 shadow map (off by default: about half
     the CPU of a frame on llvmpipe; see sim_bridge.core.egl_shadows).
     render_threads: Mesa llvmpipe rasteriser threads for the EGL renderer (LP_NUM_THREADS):
@@ -79,7 +82,7 @@ class BridgeConfig:
     ground_truth_on_demand: bool = True
     ground_truth_every: int = 1
     render_scale: float = 1.0
-    robot_meshes: str = "visual"
+    robot_meshes: str = "decimated"
     egl_shadow_map: bool = False
     render_threads: int = 0
     home_after_pick_place: bool = True
@@ -114,8 +117,8 @@ class BridgeConfig:
             raise ConfigError(f"ground_truth_every must be in [1, 100], got {self.ground_truth_every}")
         if not 0.1 <= self.render_scale <= 1.0:
             raise ConfigError(f"render_scale must be in [0.1, 1], got {self.render_scale}")
-        if self.robot_meshes not in ("visual", "collision"):
-            raise ConfigError(f"robot_meshes must be 'visual' or 'collision', got {self.robot_meshes!r}")
+        if self.robot_meshes not in ROBOT_MESHES:
+            raise ConfigError(f"robot_meshes must be one of {ROBOT_MESHES}, got {self.robot_meshes!r}")
         if self.renderer not in RENDERERS:
             raise ConfigError(f"renderer must be one of {RENDERERS}, got {self.renderer!r}")
         if not -1 <= self.render_threads <= 16:
@@ -159,7 +162,9 @@ PARAMETER_HELP: dict[str, str] = {
                       "sets it",
     "render_scale": "render at this fraction of the resolution and upsample (nearest) to it: faster, less detail "
                     "(1 = full resolution)",
-    "robot_meshes": "draw the Panda with its 'visual' (detailed) or 'collision' (coarse, faster) meshes",
+    "robot_meshes": "draw the Panda with its 'decimated' (visual meshes simplified to 20 % of their triangles, "
+                    "same colours: the default), 'visual' (detailed, 115k triangles) or 'collision' (coarse, "
+                    "fastest) meshes",
     "home_after_pick_place": "after a pick-and-place the arm returns to its home pose, out of the stand camera's view",
     "ground_truth_every": "segmentation and ground truth on every n-th frame only (1 = every frame; the mask pass "
                           "costs 25-40 ms of CPU per 640x480 EGL frame)",

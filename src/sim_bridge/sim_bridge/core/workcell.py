@@ -28,11 +28,13 @@ from sim_bridge.core import catalogue as cat
 from sim_bridge.core.camera import CameraConfig, view_gl
 from sim_bridge.core.egl_shadows import set_shadow_map
 from sim_bridge.core.noise import NoiseConfig, apply_color_noise, apply_depth_noise, clean_depth
+from sim_bridge.core.panda_meshes import decimated_urdf
 from sim_bridge.core.robot import EE_LINK, HAND_LINK, NAMES, Panda, PandaConfig, low_poly_urdf
 from workcell.errors import ConfigError, SimError
 from workcell.records import ObjectState, Pose, RGBDFrame
 
 RENDERERS = ("auto", "egl", "tiny")
+ROBOT_MESHES = ("visual", "decimated", "collision")
 
 # pybullet's EGL plugin shares one EGL display per process: unloading it (disconnecting a
 # client) breaks every other EGL client. So at most one Workcell per process uses EGL;
@@ -61,8 +63,11 @@ class SimConfig:
     camera (noise is still drawn fresh); "moved" = a body position/quaternion component or a
     joint changed by more than static_tolerance (1e-4: 0.1 mm, a fifteenth of a 640x480
     pixel at 1 m) since that render (resting objects creep by ~1e-6 per step).
-    robot_meshes: "visual" (the URDF's detailed meshes, 115k triangles) or "collision"
-    (draw the Panda with its collision meshes: coarser look, ~25 ms less per 640x480 frame).
+    robot_meshes: "visual" (the URDF's detailed meshes, 115k triangles: the default, what the
+    datasets were rendered with), "decimated" (the visual meshes simplified to 20 % of their
+    triangles with the same colours, sim_bridge.core.panda_meshes: close to "visual", see
+    docs/sim_bridge.md; the sim_bridge node's default) or "collision" (draw the Panda with
+    its collision meshes: coarser look, ~25 ms less per 640x480 frame).
     egl_reconnect_every: with the EGL renderer, start a fresh pybullet client every n
     resets (the plugin does not free the graphics of removed bodies).
     egl_shadow_map: keep the EGL plugin's shadow map (True, the default here: the datasets the
@@ -101,8 +106,8 @@ class SimConfig:
     def validate(self) -> None:
         if self.renderer not in RENDERERS:
             raise ConfigError(f"renderer must be one of {RENDERERS}, got {self.renderer!r}")
-        if self.robot_meshes not in ("visual", "collision"):
-            raise ConfigError(f"robot_meshes must be 'visual' or 'collision', got {self.robot_meshes!r}")
+        if self.robot_meshes not in ROBOT_MESHES:
+            raise ConfigError(f"robot_meshes must be one of {ROBOT_MESHES}, got {self.robot_meshes!r}")
         if self.render_threads is not None and not 0 <= self.render_threads <= 16:
             raise ConfigError(f"render_threads must be None or in [0, 16], got {self.render_threads}")
         if not 0 < self.time_step <= 0.05:
@@ -297,6 +302,8 @@ class Workcell:
         urdf = "franka_panda/panda.urdf"
         if self.cfg.robot_meshes == "collision":
             urdf = low_poly_urdf(self._tmp.name)
+        elif self.cfg.robot_meshes == "decimated":
+            urdf = decimated_urdf(self._tmp.name)
         self.robot = Panda(c, np.array(self.cfg.robot_base), self.cfg.panda, urdf=urdf)
 
     def _shape(self, spec: cat.ObjectSpec) -> tuple:
