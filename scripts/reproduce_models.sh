@@ -31,10 +31,11 @@ case "$1" in
     # stage 2: residual propagation, propagated presence by mask mass, fine-tuned from stage 1
     $WC train apex --config cpu --data data/pushing --out runs/repro_apex_stage2 --init runs/repro_apex_stage1/best.pt \
       --set prop_residual=true --set prop_keep_by_mass=true --threads 1 --max-minutes 52
+    # the inference option chosen on val in session 5 (benchmarks/apex_val_sweep.py); weights unchanged
     $PY -m apex_tracker.evaluate --checkpoint runs/repro_apex_stage2/best.pt --data data/pushing --split test \
-      --out runs/repro_apex_stage2/eval_test.json
+      --set pres_threshold=0.7 --out runs/repro_apex_stage2/eval_test.json
     $PY -m apex_tracker.card --run runs/repro_apex_stage2 --out models/apex_cpu_repro \
-      --eval runs/repro_apex_stage2/eval_test.json --data data/pushing --test test \
+      --eval runs/repro_apex_stage2/eval_test.json --data data/pushing --test test --set pres_threshold=0.7 \
       --command "scripts/reproduce_models.sh apex"
     ;;
   dreamup3d)

@@ -161,6 +161,30 @@ def test_checkpoint_roundtrip_and_refusal(tmp_path):
         load_model(tmp_path / "bad.pt")
 
 
+def test_inference_options_change_in_the_file_and_in_memory(tmp_path, capsys):
+    """`python -m apex_tracker.checkpoint M --set pres_threshold=0.7` rewrites the config (file and config.json),
+    keeps the weights, refuses anything but the inference fields; `set_inference_options` does it in memory."""
+    import json
+
+    from apex_tracker.checkpoint import main, set_inference_options
+
+    model = Apex(get_preset("test"))
+    save_model(model, tmp_path / "model.pt")
+    (tmp_path / "config.json").write_text(json.dumps(model.cfg.to_dict()))
+    assert main([str(tmp_path / "model.pt"), "--set", "pres_threshold=0.7"]) == 0
+    again = load_model(tmp_path / "model.pt", preset="test")
+    assert again.cfg.pres_threshold == 0.7 and json.loads((tmp_path / "config.json").read_text())["pres_threshold"] == 0.7
+    for (k, a), b in zip(model.state_dict().items(), again.state_dict().values()):
+        assert torch.equal(a, b), k
+    for bad in ("max_objects=3", "pres_threshold", "pres_threshold=high"):
+        assert main([str(tmp_path / "model.pt"), "--set", bad]) == 2
+    assert "error" in capsys.readouterr().out
+    set_inference_options(model, ["filter_min_mass=12", "pres_threshold=0.6"])
+    assert model.cfg.filter_min_mass == 12.0 and model.cfg.pres_threshold == 0.6
+    with pytest.raises(ConfigError):
+        set_inference_options(model, ["grid=8"])
+
+
 def _frames(S=48, T=6):
     v = synthetic_video(5, S, T=T, n_objects=2)
     cam = CameraModel(S, S, np.array([[S, 0, S / 2], [0, S, S / 2], [0, 0, 1.0]]))

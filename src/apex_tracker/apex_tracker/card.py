@@ -14,7 +14,7 @@ from pathlib import Path
 
 import torch
 
-from apex_tracker.checkpoint import load_model, save_model
+from apex_tracker.checkpoint import INFERENCE_FIELDS, load_model, save_model, set_inference_options
 
 # the thesis's APEX on P2D (Table 4.1 / 4.2, 128x128, 4 seeds, 4e4 iterations on a GPU)
 THESIS = {"ari_fg": 0.89, "msc_fg": 0.73, "ari": 0.93, "msc": 0.80, "mot_mota": 50.5, "mot_motp": 83.2,
@@ -102,10 +102,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--test", default="test", help="split name of the held-out evaluation judged against the bars")
     p.add_argument("--command", default="", help="the training command(s), as written in the card")
     p.add_argument("--notes", default="", help="a paragraph of notes for the card")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help=f"inference options written into the shipped config ({', '.join(INFERENCE_FIELDS)}), "
+                        "e.g. the ones chosen on val by benchmarks/apex_val_sweep.py")
     args = p.parse_args(argv)
     best = torch.load(args.run / "best.pt", map_location="cpu", weights_only=True)
     last = torch.load(args.run / "last.pt", map_location="cpu", weights_only=True)
     model = load_model(args.run / "best.pt")
+    trained = {k: getattr(model.cfg, k) for k in INFERENCE_FIELDS}
+    set_inference_options(model, args.set)
     args.out.mkdir(parents=True, exist_ok=True)
     save_model(model, args.out / "model.pt")
     (args.out / "config.json").write_text(json.dumps(model.cfg.to_dict(), indent=2) + "\n")
@@ -133,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
         f"- batch {cfg.batch_size} x {cfg.seq_len}-frame clips, Adam lr {cfg.lr}, bf16 autocast: {cfg.bf16}, torch threads: {cfg.threads}",
         f"- wall time: {float(last['elapsed']) / 60:.0f} min of training on the shared 2-core CPU VM (one core's worth, "
         "nice 5, jemalloc)",
+        "- inference options (object filtering): " + ", ".join(
+            f"{k} {getattr(cfg, k)}" + ("" if getattr(cfg, k) == trained[k] else f" (trained with {trained[k]})") for k in INFERENCE_FIELDS),
         "",
         "## Metrics",
         "",

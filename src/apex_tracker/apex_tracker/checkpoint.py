@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from pathlib import Path
 
 import torch
 
 from apex_tracker.config import PRESETS, ApexConfig
 from apex_tracker.model import Apex
-from workcell.errors import CheckpointError
+from workcell.errors import CheckpointError, ConfigError
+
+# config fields that shape no tensor and may change at inference: object filtering (thesis sec. 4.3.3)
+INFERENCE_FIELDS = ("pres_threshold", "filter_min_mass")
 
 
 def save_model(model: Apex, path: Path | str, extra: dict | None = None) -> None:
@@ -45,3 +50,65 @@ def load_model(path: Path | str, preset: str | None = None) -> Apex:
         raise CheckpointError(f"{path}: weights do not fit the config it claims ({exc})") from exc
     model.eval()
     return model
+
+
+def parse_inference_options(items: list[str]) -> dict[str, float]:
+    """``KEY=VALUE`` strings -> {field: number} for INFERENCE_FIELDS; anything else is refused (ConfigError)."""
+    new: dict[str, float] = {}
+    for item in items:
+        key, sep, val = item.partition("=")
+        if not sep or key not in INFERENCE_FIELDS:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE with KEY one of {', '.join(INFERENCE_FIELDS)}")
+        try:
+            new[key] = float(val)
+        except ValueError as exc:
+            raise ConfigError(f"--set {item!r}: {val!r} is not a number") from exc
+    return new
+
+
+def set_inference_options(model: Apex, items: list[str]) -> None:
+    """Change inference-time fields of a loaded model's config (``KEY=VALUE``; the config is frozen, and the
+    submodules read their sizes at construction only, so replacing it is enough)."""
+    new = parse_inference_options(items)
+    if new:
+        model.cfg = dataclasses.replace(model.cfg, **new).validate()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m apex_tracker.checkpoint MODEL.pt [--set KEY=VALUE ...]``"""
+    import argparse
+
+    p = argparse.ArgumentParser(
+        prog="python -m apex_tracker.checkpoint",
+        description="Show an APEX checkpoint's inference options, or change them in the file (--set; also its "
+                    "config.json beside it); the weights are not touched.")
+    p.add_argument("checkpoint", type=Path, help="model.pt")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help=f"an inference option, one of {', '.join(INFERENCE_FIELDS)}; repeatable")
+    args = p.parse_args(argv)
+    try:
+        new = parse_inference_options(args.set)
+        model = load_model(args.checkpoint)  # checks the file before anything is written
+        if new:
+            payload = torch.load(args.checkpoint, map_location="cpu", weights_only=True)
+            cfg = dataclasses.replace(model.cfg, **new).validate()
+            for k, v in new.items():
+                print(f"{k}: {payload['config'][k]} -> {v}")
+            payload["config"] = cfg.to_dict()
+            tmp = args.checkpoint.with_suffix(args.checkpoint.suffix + ".tmp")
+            torch.save(payload, tmp)
+            tmp.replace(args.checkpoint)
+            side = args.checkpoint.parent / "config.json"
+            if side.is_file():
+                side.write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+            model = load_model(args.checkpoint)
+        for k in INFERENCE_FIELDS:
+            print(f"{k} = {getattr(model.cfg, k)}")
+    except (CheckpointError, ConfigError) as exc:
+        print(f"error: {exc}")
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     import json
     from pathlib import Path
 
-    from apex_tracker.checkpoint import load_model
+    from apex_tracker.checkpoint import INFERENCE_FIELDS, load_model, set_inference_options
     from apex_tracker.data import VideoFolder
     from apex_tracker.figures import video_figure
 
@@ -175,15 +175,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--out", type=Path, required=True, help="JSON file to write")
     p.add_argument("--figure", type=Path, default=None, help="PNG of the first video (input, recon, tracks, GT)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help=f"override an inference-time field of the checkpoint's config (repeatable): {', '.join(INFERENCE_FIELDS)}")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     model = load_model(args.checkpoint)
+    set_inference_options(model, args.set)
     folder = VideoFolder(args.data / args.split, model.cfg.image_size, limit=args.limit)
     names = [v.name for v in folder.videos]
     from tqdm import tqdm
 
     scores = score_videos(model, tqdm(folder.videos, desc=f"apex {args.split}"), _native_gt(folder.dir, names))
-    scores.update({"checkpoint": str(args.checkpoint), "data": str(args.data), "split": args.split,
+    scores.update({"checkpoint": str(args.checkpoint), "data": str(args.data), "split": args.split, "options": list(args.set),
                    "first": names[0] if names else "", "last": names[-1] if names else ""})
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(scores, indent=2) + "\n")

@@ -1,0 +1,92 @@
+"""APEX inference settings (object filtering, thesis sec. 4.3.3) on the VALIDATION split.
+
+    .venv/bin/python benchmarks/apex_val_sweep.py [--checkpoint models/apex_cpu/model.pt] [--data data/pushing]
+        [--split val] [--settings all | NAME,...] [--out benchmarks/results/apex_val_sweep]
+
+Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
+slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
+`apex_tracker.evaluate.score_videos` (the figures of `python -m apex_tracker.evaluate`, ground truth at
+its native resolution). The selection rule of session 5, fixed before the test split was run: the setting
+with the fewest ID switches per video whose val arm rate stays >= 0.8 and whose ARI-FG, MSC-FG and ARI
+each drop by at most 0.025 from the training setting (`train`). It never reads the test split unless told to.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+TRAIN = {"pres_threshold": 0.5, "filter_min_mass": 4.0}  # the setting the shipped model was trained with
+SETTINGS: dict[str, dict[str, float]] = {
+    "train": TRAIN,
+    **{f"mass{m}": {**TRAIN, "filter_min_mass": float(m)} for m in (6, 8, 12, 16, 24)},
+    **{f"pres{t}": {**TRAIN, "pres_threshold": t} for t in (0.3, 0.6, 0.7, 0.8, 0.9)},
+    "pres0.7_mass24": {"pres_threshold": 0.7, "filter_min_mass": 24.0},
+}
+COLS = [("ari_fg", "ARI-FG"), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
+        ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
+        ("mot_false_positives", "FP %"), ("robot_segmented_rate", "arm rate")]
+DROP, ARM = 0.025, 0.8
+
+
+def choose(rows: dict[str, dict]) -> str | None:
+    """The session-5 rule (module docstring); None when no setting qualifies."""
+    base = rows.get("train")
+    if base is None:
+        return None
+    ok = [n for n, r in rows.items() if r["robot_segmented_rate"] >= ARM
+          and all(base[k] - r[k] <= DROP for k in ("ari_fg", "msc_fg", "ari"))]
+    return min(ok, key=lambda n: (rows[n]["mot_id_switches_per_video"], n != "train")) if ok else None
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", default=str(REPO / "models" / "apex_cpu" / "model.pt"))
+    p.add_argument("--data", default=str(REPO / "data" / "pushing"))
+    p.add_argument("--split", default="val", help="val (default); choosing settings on test is not clean practice")
+    p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
+    p.add_argument("--limit", type=int, default=None, help="first N videos only")
+    p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
+    args = p.parse_args(argv)
+    import torch
+    from tqdm import tqdm
+
+    from apex_tracker.checkpoint import load_model, set_inference_options
+    from apex_tracker.data import VideoFolder
+    from apex_tracker.evaluate import _native_gt, score_videos
+
+    torch.set_num_threads(1)
+    names = list(SETTINGS) if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
+    unknown = [n for n in names if n not in SETTINGS]
+    if unknown:
+        print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)
+        return 2
+    rows = {}
+    for n in tqdm(names, desc="settings", unit="setting"):
+        model = load_model(args.checkpoint)
+        set_inference_options(model, [f"{k}={v}" for k, v in SETTINGS[n].items()])
+        folder = VideoFolder(Path(args.data) / args.split, model.cfg.image_size, limit=args.limit)
+        vids = [v.name for v in folder.videos]
+        rows[n] = {"options": SETTINGS[n], **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
+    chosen = choose(rows)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    out.with_suffix(".json").write_text(json.dumps({"command": cmd, "split": args.split, "chosen": chosen, "rows": rows}, indent=1))
+    lines = [f"# APEX inference settings on the {args.split} split", "", f"Command: `{cmd.strip()}`; checkpoint `{args.checkpoint}`", "",
+             "| setting | options | " + " | ".join(c for _, c in COLS) + " |", "|---|---|" + "---|" * len(COLS)]
+    for n, r in rows.items():
+        lines.append(f"| {n}{' (chosen)' if n == chosen else ''} | `{json.dumps(r['options'])}` | "
+                     + " | ".join(f"{r[k]:.3f}" for k, _ in COLS) + " |")
+    lines += ["", f"Rule: fewest ID switches per video with arm rate >= {ARM} and ARI-FG, MSC-FG, ARI each at most "
+              f"{DROP} below `train` -> **{chosen}**."]
+    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
