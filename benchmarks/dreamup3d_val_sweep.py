@@ -41,10 +41,17 @@ SETTINGS: dict[str, dict] = {
     "two_seeds_6cm": {"completion_seeds": 2, "completion_max_dist_m": 0.06},
     "three_seeds_5cm": {"completion_seeds": 3, "completion_max_dist_m": 0.05},
     "observed": {"box_rotation_from": "observed"},
-    # session 5: a finer completion grid at inference (voxels_infer; the training grid stays 8^3)
+    # session 5: a finer completion grid at inference (voxels_infer; the training grid stays 8^3) for the
+    # checkpoint fine-tuned with train.voxel_jitter (the shipped one since session 5), two completion seeds;
+    # vox12 / vox16 alone are the first look, on the session-2 weights
     **{f"vox{v}": {"voxels_infer": v} for v in (12, 16)},
-    **{f"vox{v}_{int(d * 100)}cm": {"voxels_infer": v, "completion_max_dist_m": d} for v in (12, 16) for d in (0.03, 0.04)},
+    **{f"vox{v}_{int(d * 100)}cm": {"voxels_infer": v, "completion_max_dist_m": d, "completion_seeds": 2, "occupancy_threshold": 0.5}
+       for v in (8, 12, 16) for d in (0.03, 0.04, 0.05)},
+    **{f"vox{v}_{int(d * 100)}cm_occ{t}": {"voxels_infer": v, "completion_max_dist_m": d, "completion_seeds": 2, "occupancy_threshold": t}
+       for v in (12, 16) for d in (0.03, 0.05) for t in (0.7, 0.8, 0.9)},
 }
+SESSION5 = [f"vox{v}_{c}cm" for v in (8, 12, 16) for c in (3, 4, 5)] + [
+    f"vox{v}_{c}cm_occ{t}" for v in (12, 16) for c in (3, 5) for t in (0.7, 0.8)] + ["vox12_3cm_occ0.9", "vox12_5cm_occ0.9"]
 SHORT = ["default", "one_seed_4cm", "observed", "obpose"]
 
 
@@ -100,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", default=str(REPO / "data" / "tabletop"))
     p.add_argument("--split", default="val", help="val (default); choosing settings on test is not clean practice")
     p.add_argument("--scenes", type=int, default=200)
-    p.add_argument("--settings", default=",".join(SHORT), help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
+    p.add_argument("--settings", default=",".join(SHORT), help=f"comma-separated names, 'all', or 'session5' (the voxels_infer grid): {', '.join(SETTINGS)}")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "dreamup3d_val_sweep"))
     p.add_argument("--checkpoint", default=None, help="model.pt to sweep (default: the shipped models/dreamup3d_cpu)")
     args = p.parse_args(argv)
@@ -108,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     from tqdm import tqdm
 
     torch.set_num_threads(1)
-    names = list(SETTINGS) if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
+    names = (list(SETTINGS) if args.settings == "all" else SESSION5 if args.settings == "session5"
+             else [n.strip() for n in args.settings.split(",") if n.strip()])
     unknown = [n for n in names if n not in SETTINGS]
     if unknown:
         print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)

@@ -2,7 +2,7 @@
 # Reproduce the shipped checkpoints on this 2-core CPU machine (no GPU).
 #
 #   scripts/reproduce_models.sh apex        # models/apex_cpu: 60 min + 52 min of training (one core)
-#   scripts/reproduce_models.sh dreamup3d   # models/dreamup3d_cpu: about 75 min of training (one core)
+#   scripts/reproduce_models.sh dreamup3d   # models/dreamup3d_cpu: 75 min + 40 min of training (one core)
 #   scripts/reproduce_models.sh --help
 #
 # Data are generated first when missing (pushing: 800/40/100 videos, about 27 min with one worker;
@@ -40,14 +40,21 @@ case "$1" in
     ;;
   dreamup3d)
     [[ -f data/tabletop/test/DONE ]] || $WC dataset generate tabletop --out data/tabletop --split all --workers 2
+    # stage 1: the cpu preset, 20,000 iterations (session 2)
     $WC train dreamup3d --config cpu --data data/tabletop --out runs/repro_dreamup3d_cpu --workers 1 --resume
-    # the shipped checkpoint is the run's last one (its 20,000 iterations)
-    $PY -m dreamup3d_perception.card --run runs/repro_dreamup3d_cpu --which last --out models/dreamup3d_cpu_repro \
+    # stage 2 (session 5): fine-tune with the shape voxels jittered inside their cells, 40 min
+    mkdir -p runs/repro_dreamup3d_jit
+    ln -sf ../repro_dreamup3d_cpu/cache_train_cpu_512_all.npz runs/repro_dreamup3d_jit/
+    $WC train dreamup3d --config cpu --data data/tabletop --out runs/repro_dreamup3d_jit --workers 1 \
+      --init runs/repro_dreamup3d_cpu/last.pt --set train.voxel_jitter=true --lr 2e-4 --threads 1 --max-minutes 40
+    # the shipped checkpoint is stage 2's last one
+    $PY -m dreamup3d_perception.card --run runs/repro_dreamup3d_jit --which last --out models/dreamup3d_cpu_repro \
       --data data/tabletop --command "scripts/reproduce_models.sh dreamup3d"
-    # the inference options chosen on val (benchmarks/dreamup3d_val_sweep.py); weights unchanged
-    $PY -m dreamup3d_perception.checkpoint models/dreamup3d_cpu_repro --set completion_seeds=2 --set completion_max_dist_m=0.05
-    $WC evaluate data/tabletop --pred dreamup3d --option checkpoint=models/dreamup3d_cpu_repro/model.pt --split test \
-      -o reports/repro_dreamup3d_tabletop_test
+    # the inference options chosen on val (benchmarks/dreamup3d_val_sweep.py --settings session5); weights unchanged
+    $PY -m dreamup3d_perception.checkpoint models/dreamup3d_cpu_repro --set voxels_infer=12 --set occupancy_threshold=0.8 \
+      --set completion_max_dist_m=0.05 --set completion_seeds=2 --set recon_occupancy_threshold=0.5
+    $WC evaluate data/tabletop --pred dreamup3d --option checkpoint=models/dreamup3d_cpu_repro/model.pt --option reconstruct=true \
+      --split test -o reports/repro_dreamup3d_tabletop_test
     ;;
   *) usage; exit 2 ;;
 esac

@@ -88,3 +88,20 @@ def test_render_command_writes_pngs(ckpt, tmp_path):
                          "--samples", "12", "--out", str(out)])
     assert render_cli.run(args) == 0
     assert out.stat().st_size > 1000 and (tmp_path / "r_objects.png").stat().st_size > 500
+
+
+def test_reconstruction_has_its_own_occupancy_threshold(ckpt):
+    """The reconstruction thresholds the object-GRAF at recon_occupancy_threshold, not at the completion's
+    occupancy_threshold: changing the completion's threshold leaves the reconstructed voxels of the same box alone."""
+    frame = view_frame(make_scene(3, n_objects=2, width=96, height=72), 0)
+
+    def recon_points(**opts) -> int:
+        est = make_pipeline("obpose", checkpoint=str(ckpt), reconstruct=True, **opts).process(frame)
+        return sum(len(o.points) for o in est.objects)
+
+    base = recon_points()
+    assert recon_points(occupancy_threshold=0.99) == base  # obpose: the completion's threshold does not enter at all
+    assert recon_points(recon_occupancy_threshold=0.001) > recon_points(recon_occupancy_threshold=0.999)
+    shipped = load_model() if (DEFAULT_MODEL_DIR / "model.pt").exists() else None
+    if shipped is not None:
+        assert shipped.cfg.object.recon_occupancy_threshold == 0.5

@@ -75,7 +75,8 @@ class ObjectConfig:
     voxels: int = 8  # S: shape voxels per side (S^3 in the object cube) in training
     voxels_infer: int = 8  # ... and at inference (the same: the shape-GRAF is poor between its training voxels)
     completion_max_dist_m: float = 0.04  # completion voxels farther than this from the observed points are dropped (0 = keep all); the shipped cpu checkpoint infers with 0.05 (chosen on val, docs/dreamup3d.md)
-    occupancy_threshold: float = 0.5  # phi_T of eq. 6.3
+    occupancy_threshold: float = 0.5  # phi_T of eq. 6.3 for the shape completion (shape-GRAF voxels that join the box search)
+    recon_occupancy_threshold: float = 0.5  # phi_T of the reconstruction (object-GRAF occupancy, `reconstruct`); separate since session 5
     completion_seeds: int = 2  # inference only: shape completions from this many seeds per slot (the IC-SBP seed, the member nearest the slot centroid, then farthest members), occupied voxels united
     box_on_table: bool = True  # add the box cloud's projection onto the table plane (objects rest on it; the geometric baseline's extend_to_table)
     bg_thickness_m: float = 0.008  # the background GRAF is a slab of this half-thickness around the plane
@@ -160,7 +161,7 @@ class DreamUp3DConfig:
 # Fields that change the network's tensors: a checkpoint must agree on these with the preset it claims.
 ARCH_SECTIONS = ("backbone", "segmentation", "object")
 ARCH_EXEMPT = {("object", "shape_completion"), ("object", "drop_observed"), ("object", "so3_level_infer"),
-               ("object", "voxels_infer"), ("object", "occupancy_threshold"), ("object", "box_on_table"), ("object", "completion_max_dist_m"),
+               ("object", "voxels_infer"), ("object", "occupancy_threshold"), ("object", "recon_occupancy_threshold"), ("object", "box_on_table"), ("object", "completion_max_dist_m"),
                ("object", "box_refine_steps"), ("object", "box_beta"),
                ("object", "completion_seeds"), ("object", "box_rotation_from"), ("segmentation", "min_points")}
 

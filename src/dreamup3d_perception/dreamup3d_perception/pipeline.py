@@ -187,7 +187,8 @@ class DreamUp3DPipeline:
 
     @torch.no_grad()
     def reconstruct(self, out: dict[str, Any], mi: ModelInput) -> dict[int, np.ndarray]:
-        """Occupied voxels (phi > phi_T) of each object-GRAF in its box (x1.3), plus its observed points, in world."""
+        """Occupied voxels (phi > recon_occupancy_threshold) of each object-GRAF in its box (x1.3), plus its observed
+        points, in world."""
         m, ob = self.model, self.model.cfg.object
         poses = out["poses"]
         n = self.cfg.recon_voxels
@@ -204,7 +205,7 @@ class DreamUp3DPipeline:
             qt = torch.as_tensor(q, dtype=torch.float32)[None]
             z = out["z_t"][:, s - 1:s]
             logit, _ = m.graf(m.obj_graf, z, m._canon(qt, out["T_t"][:, s - 1:s], out["R_t"][:, s - 1:s]))
-            occ = occupancy(logit[0, 0]).numpy() > ob.occupancy_threshold
+            occ = occupancy(logit[0, 0]).numpy() > ob.recon_occupancy_threshold
             pts = np.concatenate([q[occ], mi.points[labels == s]], 0)
             res[s] = (pts @ mi.T_world_table[:3, :3].T + mi.T_world_table[:3, 3]).astype(np.float32)
         return res
