@@ -46,6 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="instead of the standard camera-rate rows, time the node's 640x480 defaults with these "
                              "robot_meshes in this order (e.g. visual,decimated,visual,decimated: a paired comparison; "
                              "the first case of a run tends to cost a few ms more per frame)")
+    parser.add_argument("--headroom-hz", default="", metavar="R,R",
+                        help="also time the node's 640x480 defaults asked for these camera rates (rate_hz, e.g. 20): "
+                             "the rate it reaches when asked for more than 15 shows the margin above the bar")
     parser.add_argument("--renderers", default="egl,tiny", help="renderers to time")
     parser.add_argument("--render-frames", type=int, default=10, metavar="N", help="frames per render timing case")
     parser.add_argument("--mesh-rounds", type=int, default=0, metavar="N",
@@ -517,7 +520,7 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: in
 
 
 def bench_ros_rate(resolutions: list[str], seconds: float, out: Path, thread_counts: tuple[int, ...] = (),
-                   meshes: tuple[str, ...] = ()) -> dict:
+                   meshes: tuple[str, ...] = (), headroom: tuple[float, ...] = ()) -> dict:
     from workcell.env import apply_ros_environment
 
     apply_ros_environment()
@@ -536,24 +539,28 @@ def bench_ros_rate(resolutions: list[str], seconds: float, out: Path, thread_cou
         cases.append(_ros_rate_case("640x480", seconds, 15.0, 3, "collision", gt_subscriber=True))
         # the node's defaults with other llvmpipe thread counts (--render-threads)
         cases += [_ros_rate_case("640x480", seconds, 15.0, 1, render_threads=n) for n in thread_counts]
+    # the node's defaults asked for more than the bar (--headroom-hz)
+    cases += [_ros_rate_case("640x480", seconds, float(r), 1) for r in headroom]
     cmd = f"workcell bench sim --pick-place 0 --no-render --resolutions {','.join(resolutions)}"
     if thread_counts:
         cmd += " --render-threads " + ",".join(str(n) for n in thread_counts)
     if meshes:
         cmd += " --robot-meshes " + ",".join(meshes)
+    if headroom:
+        cmd += " --headroom-hz " + ",".join(f"{r:g}" for r in headroom)
     data = {"benchmark": "camera_rate", "command": cmd,
             "target_hz": 15.0, "cases": cases, "machine": machine,
-            "explain": "the node (own process) renders at rate_hz=15 of simulated time with real_time_factor 1; this "
+            "explain": "the node (own process) renders at the requested rate_hz (15 unless said) of simulated time with real_time_factor 1; this "
                        "process counts colour messages (and colour/depth/camera_info triples with equal stamps) and, "
                        "where 'GT subscribed', also subscribes to /sim/ground_truth/* (the node renders the "
                        "segmentation only while someone does: ground_truth_on_demand); node CPU ms/frame = CPU time "
-                       "of the node process (all threads) per published frame, and 1000 / that (capped at 15) is the "
+                       "of the node process (all threads) per published frame, and 1000 / that (capped at the requested rate) is the "
                        "rate when the node has one core to itself (other jobs may have shared the two cores: see the "
                        "load average); renderer egl = pybullet's EGL plugin on Mesa "
                        "llvmpipe (software OpenGL), shadow map = the plugin's 4096x4096 shadow pass, llvmpipe threads "
                        "= LP_NUM_THREADS (-1 = Mesa's default, one per CPU)"}
     table = "\n".join(
-        f"| {c['resolution']} | {'yes, every ' + str(c['ground_truth_every']) if c['ground_truth_subscribed'] else 'no'} | "
+        f"| {c['resolution']} | {c['rate_hz_requested']:g} | {'yes, every ' + str(c['ground_truth_every']) if c['ground_truth_subscribed'] else 'no'} | "
         f"{c['robot_meshes']} | {c['renderer']} | {'on' if c['egl_shadow_map'] else 'off'} | {c['render_threads']} | "
         f"{c['idle']['color_hz']} | {c['arm_moving']['color_hz']} | {c['arm_moving']['gt_mask_hz']} | "
         f"{c['arm_moving']['node_cpu_ms_per_frame']} | {c['arm_moving']['hz_if_cpu_free']} | "
@@ -564,8 +571,8 @@ def bench_ros_rate(resolutions: list[str], seconds: float, out: Path, thread_cou
 `{data['command']}`; load average at start {data['machine']['load_avg_1m_at_start']} on {data['machine']['cpus']} cores.
 Target: 15 Hz at 640x480 while physics runs.
 
-| resolution | GT subscribed | robot meshes | renderer | shadow map | llvmpipe threads | idle Hz | arm moving Hz | GT mask Hz (moving) | node CPU ms/frame (moving) | Hz with one free core (moving) | max gap moving ms | synced triples (idle) | pick-place ok | load avg |
-|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|
+| resolution | requested Hz | GT subscribed | robot meshes | renderer | shadow map | llvmpipe threads | idle Hz | arm moving Hz | GT mask Hz (moving) | node CPU ms/frame (moving) | Hz with one free core (moving) | max gap moving ms | synced triples (idle) | pick-place ok | load avg |
+|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|
 {table}
 
 {data['explain']}.
@@ -597,5 +604,11 @@ def run(args: argparse.Namespace) -> int:
         meshes = tuple(m.strip() for m in args.robot_meshes.split(",") if m.strip())
         if any(m not in ROBOT_MESHES for m in meshes):
             raise ConfigError(f"--robot-meshes: each must be one of {ROBOT_MESHES}, got {args.robot_meshes!r}")
-        bench_ros_rate([r for r in args.resolutions.split(",") if r], args.seconds, args.out, threads, meshes)
+        try:
+            headroom = tuple(float(r) for r in args.headroom_hz.split(",") if r.strip())
+        except ValueError as exc:
+            raise ConfigError(f"--headroom-hz: comma-separated rates in Hz, got {args.headroom_hz!r}") from exc
+        if any(r <= 0 for r in headroom):
+            raise ConfigError("--headroom-hz: rates must be > 0")
+        bench_ros_rate([r for r in args.resolutions.split(",") if r], args.seconds, args.out, threads, meshes, headroom)
     return 0

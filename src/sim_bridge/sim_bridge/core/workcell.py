@@ -67,7 +67,7 @@ class SimConfig:
     datasets were rendered with), "decimated" (the visual meshes simplified to 20 % of their
     triangles with the same colours, sim_bridge.core.panda_meshes: close to "visual", see
     docs/sim_bridge.md; the sim_bridge node's default) or "collision" (draw the Panda with
-    its collision meshes: coarser look, ~25 ms less per 640x480 frame).
+    its collision meshes: coarser look, 6-13 ms less per moving 640x480 frame).
     egl_reconnect_every: with the EGL renderer, start a fresh pybullet client every n
     resets (the plugin does not free the graphics of removed bodies).
     egl_shadow_map: keep the EGL plugin's shadow map (True, the default here: the datasets the
