@@ -73,7 +73,7 @@ class ObjectConfig:
     dec_hidden: int = 48  # GRAF MLP width
     box_size_m: float = 0.28  # b of eq. 6.1: side of the cube in which an object GRAF lives
     voxels: int = 8  # S: shape voxels per side (S^3 in the object cube) in training
-    voxels_infer: int = 8  # ... and at inference (the same: the shape-GRAF is poor between its training voxels)
+    voxels_infer: int = 8  # ... and at inference (finer only for a checkpoint trained with train.voxel_jitter: the shipped one infers with 12)
     completion_max_dist_m: float = 0.04  # completion voxels farther than this from the observed points are dropped (0 = keep all); the shipped cpu checkpoint infers with 0.05 (chosen on val, docs/dreamup3d.md)
     occupancy_threshold: float = 0.5  # phi_T of eq. 6.3 for the shape completion (shape-GRAF voxels that join the box search)
     recon_occupancy_threshold: float = 0.5  # phi_T of the reconstruction (object-GRAF occupancy, `reconstruct`); separate since session 5

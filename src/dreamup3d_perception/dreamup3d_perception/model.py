@@ -132,7 +132,7 @@ class DreamUp3D(nn.Module):
         self.extent = float(extent)
         self.bg_graf = PlaneGRAF(ob.z_bg_dim, ob.plane_res, ob.plane_channels, ob.dec_hidden, ob.bg_thickness_m, extent)
         self.register_buffer("voxel_grid", self.make_grid(ob.voxels))  # (S^3, 3) training voxels in [-1, 1]
-        self._infer_grid = self.make_grid(ob.voxels_infer)  # finer at inference (the shape-GRAF is continuous)
+        self._infer_grid = self.make_grid(ob.voxels_infer)  # (voxels_infer^3, 3) at inference (finer after train.voxel_jitter)
 
     @staticmethod
     def make_grid(S: int) -> torch.Tensor:
@@ -270,9 +270,10 @@ class DreamUp3D(nn.Module):
     def alternative_seeds(batch: Batch, members: torch.Tensor, seeds: torch.Tensor, n: int) -> list[torch.Tensor]:
         """n further seeds (B, S) per slot, each a member point of the slot: first the member nearest
         the slot's centroid, then the members farthest from the seeds so far (farthest-point order);
-        deterministic. Slots without members keep their seed. Each seed centres another S^3 voxel
-        grid (the shape-GRAF only knows its training voxels, so a denser grid is not an option),
-        so the union of their occupied voxels samples the completed shape more finely."""
+        deterministic. Slots without members keep their seed. Each seed centres another voxel
+        grid, so the union of their occupied voxels samples the completed shape more finely (the
+        way to do so for a shape-GRAF trained at its voxel centres only; with train.voxel_jitter a
+        finer voxels_infer grid does it too)."""
         pts = batch.points  # (B, N, 3)
         chosen = [torch.gather(pts, 1, seeds[..., None].expand(-1, -1, 3))]  # (B, S, 3)
         m = members.float()
