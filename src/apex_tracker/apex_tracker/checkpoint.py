@@ -87,20 +87,18 @@ def main(argv: list[str] | None = None) -> int:
                    help=f"an inference option, one of {', '.join(INFERENCE_FIELDS)}; repeatable")
     args = p.parse_args(argv)
     try:
-        new = parse_inference_options(args.set)
         model = load_model(args.checkpoint)  # checks the file before anything is written
-        if new:
+        old = {k: getattr(model.cfg, k) for k in INFERENCE_FIELDS}
+        set_inference_options(model, args.set)
+        if args.set:
             payload = torch.load(args.checkpoint, map_location="cpu", weights_only=True)
-            cfg = dataclasses.replace(model.cfg, **new).validate()
-            for k, v in new.items():
-                print(f"{k}: {payload['config'][k]} -> {v}")
-            payload["config"] = cfg.to_dict()
-            tmp = args.checkpoint.with_suffix(args.checkpoint.suffix + ".tmp")
-            torch.save(payload, tmp)
-            tmp.replace(args.checkpoint)
+            save_model(model, args.checkpoint, {k: v for k, v in payload.items() if k not in ("config", "state_dict")})
             side = args.checkpoint.parent / "config.json"
             if side.is_file():
-                side.write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+                side.write_text(json.dumps(model.cfg.to_dict(), indent=2) + "\n")
+            for k in INFERENCE_FIELDS:
+                if getattr(model.cfg, k) != old[k]:
+                    print(f"{k}: {old[k]} -> {getattr(model.cfg, k)}")
             model = load_model(args.checkpoint)
         for k in INFERENCE_FIELDS:
             print(f"{k} = {getattr(model.cfg, k)}")
