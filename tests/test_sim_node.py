@@ -53,13 +53,15 @@ def test_runner_renders_ground_truth_only_on_demand() -> None:
             time.sleep(0.02)
         wanted.set()
         n = len(shots)
-        while len(shots) < n + 6 and time.monotonic() < deadline:
+        while len(shots) < n + 8 and time.monotonic() < deadline:
             time.sleep(0.02)
     finally:
         r.stop()
-    assert len(shots) >= n + 6
+    assert len(shots) >= n + 8
     assert not any(masks for _, masks in shots[:n - 1])  # nobody wanted it: no mask pass
-    assert all(masks for _, masks in shots[n + 2:])  # (two frames may be in flight at the switch)
+    # at the switch up to three frames rendered without masks may still be in flight: one in the
+    # finisher thread, one in its queue (size 1), one captured and waiting for the queue
+    assert all(masks for _, masks in shots[n + 3:])
 
 
 @pytest.mark.ros
