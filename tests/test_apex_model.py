@@ -130,6 +130,15 @@ def test_all_ablations_run():
     assert set(PRESETS) == {"cpu", "gpu", "test"}
 
 
+def test_image_size_must_be_a_power_of_two():
+    # 96 passed the old "multiple of 16" check and then failed inside the background encoder
+    for bad in (16, 48, 96):
+        with pytest.raises(ConfigError, match="power of two"):
+            get_preset("test", image_size=bad)
+    model = Apex(get_preset("test", image_size=64))
+    assert torch.isfinite(model(_video(model.cfg, 1, 2))["loss"])
+
+
 def test_test_preset_loss_falls():
     cfg = get_preset("test")
     model = Apex(cfg)

@@ -19,7 +19,7 @@ class ApexConfig:
     """Every tunable of the APEX model and of its training run."""
 
     # --- input ---
-    image_size: int = 64  # the model's square input resolution (data are resized to it)
+    image_size: int = 64  # the model's square input resolution (data are resized to it); a power of two >= 32
     # --- feature extraction (DLA-style encoder over [x_t, x_t-1] + ConvLSTM) ---
     enc_channels: tuple[int, int, int] = (16, 32, 64)  # levels at H, H/2, H/4
     feat_channels: int = 32  # F: channels of the H/4 x W/4 feature map e_t
@@ -119,8 +119,9 @@ class ApexConfig:
         return self.ablation in ("gaussian", "gaussian_scalor_norm")
 
     def validate(self) -> ApexConfig:
-        if self.image_size % 16:
-            raise ConfigError(f"image_size must be a multiple of 16, got {self.image_size}")
+        # the background encoder halves H down to 4x4 and its decoder doubles 4x4 up to H/4 (model.Background)
+        if self.image_size < 32 or self.image_size & (self.image_size - 1):
+            raise ConfigError(f"image_size must be a power of two >= 32, got {self.image_size}")
         if self.ablation not in ABLATIONS:
             raise ConfigError(f"unknown ablation {self.ablation!r}; known: {', '.join(ABLATIONS)}")
         if not 0 < self.min_scale < self.max_scale <= 1.0:
