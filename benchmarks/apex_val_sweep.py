@@ -2,6 +2,8 @@
 
     .venv/bin/python benchmarks/apex_val_sweep.py [--checkpoint models/apex_cpu/model.pt] [--data data/pushing]
         [--split val] [--settings all | NAME,...] [--out benchmarks/results/apex_val_sweep]
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session6 --checkpoints RUN_A/best.pt,RUN_B/best.pt \
+        --out benchmarks/results/apex_val_select_session6
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -9,6 +11,12 @@ slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored 
 its native resolution). The selection rule of session 5, fixed before the test split was run: the setting
 with the fewest ID switches per video whose val arm rate stays >= 0.8 and whose ARI-FG, MSC-FG and ARI
 each drop by at most 0.025 from the training setting (`train`). It never reads the test split unless told to.
+
+Session 6 (`--rule session6`, fixed before any session-6 model was scored on test): the candidates are the
+shipped model as it is (`shipped:as_is`) and each new checkpoint at the trained threshold (`train`) and at
+0.7 (`pres0.7`). Among the rows with val arm rate >= 0.8 and at most 1 ID switch per video, the one with
+the highest selection score (mean of ARI-FG, MSC-FG, ARI, the training's validation score) is chosen; a new
+checkpoint replaces the shipped one only if chosen.
 """
 
 from __future__ import annotations
@@ -25,7 +33,9 @@ SETTINGS: dict[str, dict[str, float]] = {
     **{f"mass{m}": {**TRAIN, "filter_min_mass": float(m)} for m in (6, 8, 12, 16, 24)},
     **{f"pres{t}": {**TRAIN, "pres_threshold": t} for t in (0.3, 0.6, 0.7, 0.8, 0.9)},
     "pres0.7_mass24": {"pres_threshold": 0.7, "filter_min_mass": 24.0},
+    "as_is": {},  # the checkpoint's own inference options
 }
+SESSION6 = ("train", "pres0.7")  # settings of each new checkpoint under --rule session6
 COLS = [("ari_fg", "ARI-FG"), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
         ("mot_false_positives", "FP %"), ("robot_segmented_rate", "arm rate")]
@@ -42,6 +52,17 @@ def choose(rows: dict[str, dict]) -> str | None:
     return min(ok, key=lambda n: (rows[n]["mot_id_switches_per_video"], n != "train")) if ok else None
 
 
+def score(r: dict) -> float:
+    """The training's validation score: mean of ARI-FG, MSC-FG and ARI."""
+    return (r["ari_fg"] + r["msc_fg"] + r["ari"]) / 3.0
+
+
+def choose_session6(rows: dict[str, dict]) -> str | None:
+    """The session-6 rule (module docstring); None when no row qualifies."""
+    ok = [n for n, r in rows.items() if r["robot_segmented_rate"] >= ARM and r["mot_id_switches_per_video"] <= 1.0]
+    return max(ok, key=lambda n: score(rows[n])) if ok else None
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", default=str(REPO / "models" / "apex_cpu" / "model.pt"))
@@ -49,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", default="val", help="val (default); choosing settings on test is not clean practice")
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
+    p.add_argument("--rule", choices=("session5", "session6"), default="session5",
+                   help="session5: settings of one --checkpoint; session6: --checkpoints against the shipped model")
+    p.add_argument("--checkpoints", default="", help="--rule session6: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
     import torch
@@ -59,30 +83,46 @@ def main(argv: list[str] | None = None) -> int:
     from apex_tracker.evaluate import _native_gt, score_videos
 
     torch.set_num_threads(1)
-    names = list(SETTINGS) if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
-    unknown = [n for n in names if n not in SETTINGS]
-    if unknown:
-        print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)
-        return 2
+    if args.rule == "session6":
+        cks = [c.strip() for c in args.checkpoints.split(",") if c.strip()]
+        if not cks:
+            print("error: --rule session6 needs --checkpoints", file=sys.stderr)
+            return 2
+        jobs = [("shipped:as_is", args.checkpoint, "as_is")]
+        jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in SESSION6]
+    else:
+        names = [n for n in SETTINGS if n != "as_is"] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
+        unknown = [n for n in names if n not in SETTINGS]
+        if unknown:
+            print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)
+            return 2
+        jobs = [(n, args.checkpoint, n) for n in names]
     rows = {}
-    for n in tqdm(names, desc="settings", unit="setting"):
-        model = load_model(args.checkpoint)
+    for row, ck, n in tqdm(jobs, desc="settings", unit="setting"):
+        model = load_model(ck)
         set_inference_options(model, [f"{k}={v}" for k, v in SETTINGS[n].items()])
         folder = VideoFolder(Path(args.data) / args.split, model.cfg.image_size, limit=args.limit)
         vids = [v.name for v in folder.videos]
-        rows[n] = {"options": SETTINGS[n], **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
-    chosen = choose(rows)
+        opts = {"checkpoint": ck, "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass}
+        rows[row] = {"options": opts if args.rule == "session6" else SETTINGS[n],
+                     **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
+        rows[row]["score"] = score(rows[row])
+    chosen = choose_session6(rows) if args.rule == "session6" else choose(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
     out.with_suffix(".json").write_text(json.dumps({"command": cmd, "split": args.split, "chosen": chosen, "rows": rows}, indent=1))
     lines = [f"# APEX inference settings on the {args.split} split", "", f"Command: `{cmd.strip()}`; checkpoint `{args.checkpoint}`", "",
-             "| setting | options | " + " | ".join(c for _, c in COLS) + " |", "|---|---|" + "---|" * len(COLS)]
+             "| setting | options | score | " + " | ".join(c for _, c in COLS) + " |", "|---|---|---|" + "---|" * len(COLS)]
     for n, r in rows.items():
-        lines.append(f"| {n}{' (chosen)' if n == chosen else ''} | `{json.dumps(r['options'])}` | "
+        lines.append(f"| {n}{' (chosen)' if n == chosen else ''} | `{json.dumps(r['options'])}` | {r['score']:.3f} | "
                      + " | ".join(f"{r[k]:.3f}" for k, _ in COLS) + " |")
-    lines += ["", f"Rule: fewest ID switches per video with arm rate >= {ARM} and ARI-FG, MSC-FG, ARI each at most "
-              f"{DROP} below `train` -> **{chosen}**."]
+    if args.rule == "session6":
+        lines += ["", f"Rule (session 6): the highest score (mean of ARI-FG, MSC-FG, ARI) among the rows with arm rate >= {ARM} "
+                  f"and at most 1 ID switch per video -> **{chosen}**."]
+    else:
+        lines += ["", f"Rule: fewest ID switches per video with arm rate >= {ARM} and ARI-FG, MSC-FG, ARI each at most "
+                  f"{DROP} below `train` -> **{chosen}**."]
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
