@@ -254,6 +254,27 @@ def test_train_command_runs_and_resumes(tmp_path):
     assert math.isfinite(float(ck["best"]))
 
 
+def test_train_init_reinit_restores_the_construction_init(tmp_path, capsys):
+    """--init --reinit puts a submodule back as a new model builds it: the residual heads at zero."""
+    from workcell.cli.main import main
+
+    base = ["train", "apex", "--config", "test", "--synthetic", "4", "--quiet", "--set", "prop_residual=true"]
+    assert main([*base, "--out", str(tmp_path / "a"), "--iterations", "4"]) == 0
+    src = torch.load(tmp_path / "a" / "best.pt", weights_only=True)["state_dict"]
+    assert src["prop_what_head.weight"].abs().sum() > 0  # trained away from its zero init
+    # lr 0: the one fine-tuning step leaves the weights as initialised
+    rc = main([*base, "--out", str(tmp_path / "b"), "--iterations", "1", "--lr", "0", "--init", str(tmp_path / "a" / "best.pt"),
+               "--reinit", "prop_what_head"])
+    assert rc == 0
+    sd = torch.load(tmp_path / "b" / "last.pt", weights_only=True)["state_dict"]
+    Dw = get_preset("test").z_what_dim
+    assert torch.all(sd["prop_what_head.weight"] == 0) and torch.all(sd["prop_what_head.bias"][:Dw] == 0)
+    assert torch.allclose(sd["prop_what_head.bias"][Dw:], torch.full((Dw,), -2.0))
+    assert torch.equal(sd["prop_where_head.weight"], src["prop_where_head.weight"])  # not re-initialised
+    rc = main([*base, "--out", str(tmp_path / "c"), "--iterations", "1", "--init", str(tmp_path / "a" / "best.pt"), "--reinit", "nope"])
+    assert rc != 0 and "no such submodule" in capsys.readouterr().err
+
+
 def _filter_inputs(model, B=1):
     """Hand-made candidates for ``Apex._next_state``: P propagated + D discovered, all present (q = 0.9)."""
     cfg = model.cfg

@@ -37,7 +37,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--init", type=Path, help="start from the weights of this checkpoint (fine-tuning)")
     p.add_argument("--reinit", action="append", default=[], metavar="MODULE",
-                   help="with --init: re-initialise this submodule (repeatable), e.g. --reinit pres_head --reinit rnn_pres")
+                   help="with --init: re-initialise this submodule as a newly built model has it (repeatable), e.g. --reinit prop_where_head")
     p.add_argument("--max-minutes", type=float, default=None, help="stop (with a checkpoint) after this wall time")
     p.add_argument("--iterations", type=int, default=None, help="override the preset's iteration count")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: the preset's)")
@@ -124,13 +124,14 @@ def run(args: argparse.Namespace) -> int:
         bad = list(unexpected) + [k for k in missing if not k.startswith(new_heads)]
         if bad:
             raise CheckpointError(f"{args.init}: weights do not fit this config ({bad[:5]})")
+        fresh = dict(Apex(cfg).named_modules()) if args.reinit else {}
         for name in args.reinit:
             sub = dict(model.named_modules()).get(name)
             if sub is None or sub is model:
                 raise ConfigError(f"--reinit {name!r}: no such submodule of Apex")
-            for m in sub.modules():
-                if hasattr(m, "reset_parameters"):
-                    m.reset_parameters()
+            # as a newly built model has it (the residual heads' zero init included; session 4's E3 used
+            # reset_parameters, the same distribution for its plain layers)
+            sub.load_state_dict(fresh[name].state_dict())
         print(f"initialised from {args.init}" + (f", re-initialised {', '.join(args.reinit)}" if args.reinit else ""))
     else:
         # the static background: per-pixel median of (up to 2000) training frames (no labels involved)
