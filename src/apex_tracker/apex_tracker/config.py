@@ -119,7 +119,7 @@ class ApexConfig:
         return self.ablation in ("gaussian", "gaussian_scalor_norm")
 
     def validate(self) -> ApexConfig:
-        # the background encoder halves H down to 4x4 and its decoder doubles 4x4 up to H/4 (model.Background)
+        # the background encoder halves H down to 4x4 and its decoder doubles 4x4 up to H/4 (model.BackgroundVAE)
         if self.image_size < 32 or self.image_size & (self.image_size - 1):
             raise ConfigError(f"image_size must be a power of two >= 32, got {self.image_size}")
         if self.ablation not in ABLATIONS:
