@@ -42,6 +42,12 @@ COLS = [("ari_fg", "ARI-FG"), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota",
 DROP, ARM = 0.025, 0.8
 
 
+def shown(path: str) -> str:
+    """A path as written in the result files: relative to the repository when inside it (no machine's prefix)."""
+    p = Path(path).resolve()
+    return str(p.relative_to(REPO)) if p.is_relative_to(REPO) else path
+
+
 def choose(rows: dict[str, dict]) -> str | None:
     """The session-5 rule (module docstring); None when no setting qualifies."""
     base = rows.get("train")
@@ -103,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         set_inference_options(model, [f"{k}={v}" for k, v in SETTINGS[n].items()])
         folder = VideoFolder(Path(args.data) / args.split, model.cfg.image_size, limit=args.limit)
         vids = [v.name for v in folder.videos]
-        opts = {"checkpoint": ck, "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass}
+        opts = {"checkpoint": shown(ck), "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass}
         rows[row] = {"options": opts if args.rule == "session6" else SETTINGS[n],
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])
@@ -112,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
     out.with_suffix(".json").write_text(json.dumps({"command": cmd, "split": args.split, "chosen": chosen, "rows": rows}, indent=1))
-    lines = [f"# APEX inference settings on the {args.split} split", "", f"Command: `{cmd.strip()}`; checkpoint `{args.checkpoint}`", "",
+    lines = [f"# APEX inference settings on the {args.split} split", "", f"Command: `{cmd.strip()}`; checkpoint `{shown(args.checkpoint)}`", "",
              "| setting | options | score | " + " | ".join(c for _, c in COLS) + " |", "|---|---|---|" + "---|" * len(COLS)]
     for n, r in rows.items():
         lines.append(f"| {n}{' (chosen)' if n == chosen else ''} | `{json.dumps(r['options'])}` | {r['score']:.3f} | "
