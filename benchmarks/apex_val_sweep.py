@@ -42,12 +42,6 @@ COLS = [("ari_fg", "ARI-FG"), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota",
 DROP, ARM = 0.025, 0.8
 
 
-def shown(path: str) -> str:
-    """A path as written in the result files: relative to the repository when inside it (no machine's prefix)."""
-    p = Path(path).resolve()
-    return str(p.relative_to(REPO)) if p.is_relative_to(REPO) else path
-
-
 def choose(rows: dict[str, dict]) -> str | None:
     """The session-5 rule (module docstring); None when no setting qualifies."""
     base = rows.get("train")
@@ -87,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     from apex_tracker.checkpoint import load_model, set_inference_options
     from apex_tracker.data import VideoFolder
     from apex_tracker.evaluate import _native_gt, score_videos
+    from apex_tracker.pipeline import repo_relative as shown
 
     torch.set_num_threads(1)
     if args.rule == "session6":

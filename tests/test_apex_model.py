@@ -13,7 +13,7 @@ from apex_tracker.checkpoint import load_model, save_model
 from apex_tracker.config import ABLATIONS, PRESETS, get_preset
 from apex_tracker.data import sample_clips, synthetic_video
 from apex_tracker.model import Apex, context_term, crop, labels_from_output, place
-from apex_tracker.pipeline import ApexPipeline
+from apex_tracker.pipeline import DEFAULT_CHECKPOINT, REPO_ROOT, ApexPipeline, repo_relative
 from workcell.errors import CheckpointError, ConfigError, InputError
 from workcell.records import CameraModel, RGBDFrame
 
@@ -399,3 +399,10 @@ def test_propagated_presence_by_mask_mass():
         state.pres = torch.tensor([[1.0] + [0.0] * (P - 1)])
         out, _ = model.step(x[:, 1], state, sample=False)
     assert out.pres_prob[0, 0] == 1.0 and (out.pres_prob[0, 1:P] == 0).all()
+
+
+def test_repo_relative_paths_in_result_files(tmp_path):
+    assert repo_relative(DEFAULT_CHECKPOINT) == "models/apex_cpu/model.pt"
+    assert repo_relative(REPO_ROOT / "runs" / "x" / ".." / "y" / "best.pt") == "runs/y/best.pt"
+    outside = tmp_path / "best.pt"
+    assert repo_relative(outside) == str(outside)

@@ -25,7 +25,7 @@ from apex_tracker.checkpoint import load_model
 from apex_tracker.config import PRESETS
 from apex_tracker.data import synthetic_video
 from apex_tracker.model import Apex
-from apex_tracker.pipeline import DEFAULT_CHECKPOINT, REPO_ROOT, ApexPipeline
+from apex_tracker.pipeline import DEFAULT_CHECKPOINT, REPO_ROOT, ApexPipeline, repo_relative
 from workcell.records import CameraModel, RGBDFrame
 
 BAR_FPS = 20.0
@@ -43,7 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     if args.checkpoint.exists():
-        model, weights = load_model(args.checkpoint), str(args.checkpoint)
+        model, weights = load_model(args.checkpoint), repo_relative(args.checkpoint)
     else:
         model, weights = Apex(PRESETS[args.config]).eval(), f"random init of preset {args.config!r} (no checkpoint)"
     pipe = ApexPipeline(model)
