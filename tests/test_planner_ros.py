@@ -53,7 +53,7 @@ def test_two_object_episode_through_ros(tmp_path):
                          for n, p in zip(start.object_ids, start.poses)]
                 assert min(moved) > 0.05  # the shuffle really moved the objects
                 feedback = []
-                result = client.rearrange(on_feedback=feedback.append, timeout_s=600)
+                result = client.rearrange(on_feedback=feedback.append, timeout_s=600, alive=session.running)
                 assert any(f.phase == "moved" for f in feedback) and all(f.max_steps > 0 for f in feedback)
                 if result.success:
                     assert all(result.placed) and max(result.position_errors) <= 0.02
@@ -81,3 +81,27 @@ def test_two_object_episode_through_ros(tmp_path):
 
             if owns_rclpy and rclpy.ok():
                 rclpy.shutdown()
+
+
+def test_rearrange_wait_ends_when_the_stack_stops():
+    """The client's wait for a Rearrange result ends at once when the launched processes are gone (the demo
+    used to wait its whole timeout after a node had died)."""
+    import time
+
+    from rearrange_planner.client import StackClient, init_ros
+    from workcell.errors import WorkcellError
+
+    owns_rclpy = init_ros()
+    try:
+        with StackClient("test_rearrange_alive") as client:  # no planner runs: the goal is never answered
+            t0 = time.monotonic()
+            with pytest.raises(WorkcellError, match="stopped during the rearrangement"):
+                client.rearrange(timeout_s=120, alive=lambda: False)
+            assert time.monotonic() - t0 < 60  # not the 120 s timeout
+            with pytest.raises(WorkcellError, match="did not finish within 1 s"):
+                client.rearrange(timeout_s=1, alive=lambda: True)
+    finally:
+        import rclpy
+
+        if owns_rclpy and rclpy.ok():
+            rclpy.shutdown()

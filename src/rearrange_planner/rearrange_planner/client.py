@@ -120,7 +120,9 @@ class StackClient:
         return res
 
     def rearrange(self, max_steps: int = 0, on_feedback: Callable[[Rearrange.Feedback], None] | None = None,
-                  timeout_s: float = 900.0) -> Rearrange.Result:
+                  timeout_s: float = 900.0, alive: Callable[[], bool] | None = None) -> Rearrange.Result:
+        """Send a Rearrange goal and wait for its result. ``alive``: polled while waiting; when it turns false
+        (the launched processes stopped) the wait ends with a WorkcellError at once, not at ``timeout_s``."""
         done = threading.Event()
         box: dict = {}
 
@@ -136,8 +138,12 @@ class StackClient:
             Rearrange.Goal(max_steps=int(max_steps)),
             feedback_callback=(lambda m: on_feedback(m.feedback)) if on_feedback else None,
         ).add_done_callback(on_goal)
-        if not done.wait(timeout_s):
-            raise WorkcellError(f"the rearrangement did not finish within {timeout_s:.0f} s")
+        deadline = time.monotonic() + timeout_s
+        while not done.wait(0.5):
+            if alive is not None and not alive():
+                raise WorkcellError("the launched processes stopped during the rearrangement")
+            if time.monotonic() > deadline:
+                raise WorkcellError(f"the rearrangement did not finish within {timeout_s:.0f} s")
         if box.get("rejected"):
             raise WorkcellError("the rearrange goal was rejected (another one running?)")
         return box["result"]
