@@ -38,6 +38,7 @@ def test_demo_runs_and_reports(tmp_path):
     for f in ("report.md", "overview.png", "goal_color.png", "final_perception.png", "start_ground_truth.png"):
         assert (out / f).is_file(), f
     assert "| potted_meat_can |" in (out / "report.md").read_text()
+    assert "[rearrange_planner]" in (out / "launch.log").read_text()  # the nodes' log, kept for a post-mortem
     # the bag is closed and readable, and its frames can be goal frames (SetGoal SOURCE_BAG)
     assert (out / "bag" / "metadata.yaml").is_file()
     from rearrange_planner.frames import frame_from_bag

@@ -14,7 +14,6 @@ from collections.abc import Callable
 
 import numpy as np
 import rclpy
-from rclpy.action import ActionClient
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import Image
@@ -24,6 +23,7 @@ from workcell_msgs.srv import ResetScene, SetGoal
 
 from workcell import constants as C
 from workcell.errors import WorkcellError
+from workcell.ros.action_client import SafeActionClient
 from workcell.ros.conversions import detection3d_array_to_objects, image_to_mask, image_to_numpy, stamp_to_ns
 from workcell.ros.qos import reliable_qos, sensor_qos
 
@@ -40,7 +40,7 @@ class StackClient:
         self.node = Node(name)
         self.reset_cli = self.node.create_client(ResetScene, C.SERVICE_RESET_SCENE)
         self.goal_cli = self.node.create_client(SetGoal, C.SERVICE_SET_GOAL)
-        self.action = ActionClient(self.node, Rearrange, C.ACTION_REARRANGE)
+        self.action = SafeActionClient(self.node, Rearrange, C.ACTION_REARRANGE)
         self.latest: dict[str, object] = {}
         self.history: dict[str, list[tuple[float, object]]] = {}  # the planner's outputs, all of them
         # the last FRAME_BUFFER camera / ground-truth mask messages by header stamp (about 3-5 s):

@@ -202,6 +202,7 @@ def run(args: argparse.Namespace) -> int:
         finally:
             say("\n[6/6] stopping the processes (the recorder closes the bag) ...")
             session.stop()
+            (out / "launch.log").write_text(session.output + "\n")  # every node's log lines, for a post-mortem
             import rclpy
 
             if owns and rclpy.ok():

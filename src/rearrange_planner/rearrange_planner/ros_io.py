@@ -12,7 +12,6 @@ from collections.abc import Callable
 
 import numpy as np
 from geometry_msgs.msg import Vector3
-from rclpy.action import ActionClient
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from workcell_msgs.action import PickPlace
@@ -21,6 +20,7 @@ from rearrange_planner.records import PickPlaceOutcome, PickPlaceRequest
 from workcell import constants as C
 from workcell.errors import InputError
 from workcell.records import RGBDFrame
+from workcell.ros.action_client import SafeActionClient
 from workcell.ros.conversions import pose_to_msg, rgbd_from_msgs, stamp_to_ns
 from workcell.ros.qos import sensor_qos
 from workcell.ros.tf_buffer import TfBuffer, TfListener
@@ -124,7 +124,7 @@ class PickPlaceClient:
                  send_object_id: bool = False, callback_group=None,  # noqa: ANN001
                  on_feedback: Callable[[str, float], None] | None = None) -> None:
         self.node = node
-        self.client = ActionClient(node, PickPlace, action_name, callback_group=callback_group)
+        self.client = SafeActionClient(node, PickPlace, action_name, callback_group=callback_group)
         self.action_name = action_name
         self.timeout_s = timeout_s
         self.send_object_id = send_object_id
