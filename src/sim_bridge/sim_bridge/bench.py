@@ -413,7 +413,6 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: in
     """One node configuration: idle and arm-moving rates. ``gt_subscriber``: this process
     also subscribes to /sim/ground_truth/* (the node renders the masks only then)."""
     import rclpy
-    from rclpy.action import ActionClient
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import CameraInfo, Image
     from vision_msgs.msg import Detection3DArray
@@ -424,6 +423,7 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: in
     from workcell.geometry import quaternion_from_yaw
     from workcell.launch.session import LaunchSession
     from workcell.records import Pose
+    from workcell.ros.action_client import SafeActionClient as ActionClient
     from workcell.ros.conversions import pose_to_msg, stamp_to_ns
     from workcell.ros.qos import sensor_qos
 

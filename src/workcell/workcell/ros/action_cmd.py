@@ -50,9 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rclpy.action import ActionClient
     from rclpy.executors import ExternalShutdownException
 
+    from workcell.ros.action_client import SafeActionClient as ActionClient
     from workcell.ros.service_cmd import fill_message
     from workcell.ros.topic_cmd import _node, message_to_text
 
