@@ -53,7 +53,7 @@ def test_two_object_episode_through_ros(tmp_path):
                          for n, p in zip(start.object_ids, start.poses)]
                 assert min(moved) > 0.05  # the shuffle really moved the objects
                 feedback = []
-                result = client.rearrange(on_feedback=feedback.append, timeout_s=600, alive=session.running)
+                result = client.rearrange(on_feedback=feedback.append, timeout_s=600, alive=session.stack_running)
                 assert any(f.phase == "moved" for f in feedback) and all(f.max_steps > 0 for f in feedback)
                 if result.success:
                     assert all(result.placed) and max(result.position_errors) <= 0.02

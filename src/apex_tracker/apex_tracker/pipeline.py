@@ -23,13 +23,13 @@ from workcell.records import ObjectEstimate, RGBDFrame, SceneEstimate
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 DEFAULT_CHECKPOINT = REPO_ROOT / "models" / "apex_cpu" / "model.pt"
+MAX_LABEL = 65534  # uint16 labels; 65535 means "unlabeled" in vision_msgs
 
 
 def repo_relative(path: str | Path) -> str:
     """``path`` as result files write it: relative to the repository when inside it (no machine's prefix)."""
     p = Path(path).resolve()
     return str(p.relative_to(REPO_ROOT)) if p.is_relative_to(REPO_ROOT) else str(path)
-MAX_LABEL = 65534  # uint16 labels; 65535 means "unlabeled" in vision_msgs
 
 
 class ApexPipeline:

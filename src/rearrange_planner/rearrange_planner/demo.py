@@ -123,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     launch_args = {"perception": args.perception, "checkpoint": ckpt, "record": "false" if args.no_record else "true",
                    "output": str(bag), "real_time_factor": "0.0", "rate_hz": "2.0"}
     from rearrange_planner.client import StackClient, init_ros
-    from workcell.launch.session import LaunchSession, pid_alive
+    from workcell.launch.session import LaunchSession
     from workcell.metrics.rearrangement import TableExtent, rearrangement_errors
 
     log_lines: list[str] = []
@@ -183,11 +183,8 @@ def run(args: argparse.Namespace) -> int:
                         note(f"      step {f.step}/{f.max_steps}: {f.action} {f.object_id} {where}: {what} "
                              f"[{f.n_placed}/{f.n_goal} at their goals before this move]")
 
-                def stack_alive() -> bool:  # the launcher and every node it started
-                    return session.running() and all(pid_alive(p) for p in session.child_pids().values())
-
                 try:
-                    result = client.rearrange(on_feedback=on_fb, timeout_s=args.timeout, alive=stack_alive)
+                    result = client.rearrange(on_feedback=on_fb, timeout_s=args.timeout, alive=session.stack_running)
                 except WorkcellError as exc:  # which process ended, with its exit code, from the launcher's log
                     raise WorkcellError(f"{exc}\n{session.tail(15)}") from None
                 time.sleep(0.5)  # the planner's last perception may still be in flight when the result arrives

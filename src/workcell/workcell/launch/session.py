@@ -159,6 +159,10 @@ class LaunchSession:
     def running(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
+    def stack_running(self) -> bool:
+        """The launcher and every node process it reported as started are still alive."""
+        return self.running() and all(pid_alive(p) for p in self.child_pids().values())
+
     def wait_for(self, predicate: Callable[[], bool], timeout: float, poll_s: float = 0.1) -> None:
         """Wait until ``predicate()`` is true; TimeoutError with the log tail if not, or if the launch ended."""
         deadline = time.monotonic() + timeout
