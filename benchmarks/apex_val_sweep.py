@@ -4,6 +4,7 @@
         [--split val] [--settings all | NAME,...] [--out benchmarks/results/apex_val_sweep]
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session6 --checkpoints RUN_A/best.pt,RUN_B/best.pt \
         --out benchmarks/results/apex_val_select_session6
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session8 --out benchmarks/results/apex_val_readout_session8
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -17,6 +18,13 @@ shipped model as it is (`shipped:as_is`) and each new checkpoint at the trained 
 0.7 (`pres0.7`). Among the rows with val arm rate >= 0.8 and at most 1 ID switch per video, the one with
 the highest selection score (mean of ARI-FG, MSC-FG, ARI, the training's validation score) is chosen; a new
 checkpoint replaces the shipped one only if chosen.
+
+Session 8 (`--rule session8`, fixed before the 40 val videos were scored with it; 12 of them had been looked at
+while trying it): the readout of the labels (`ApexConfig.readout`). The candidates are the shipped model as it
+is (`as_is`: the argmax of the mixing weights m_k, threshold 0.7) and the same weights with the argmax of the
+SGMM posterior responsibilities at the shipped threshold 0.7 (`posterior`) and at the trained 0.5
+(`posterior_pres0.5`). The choice is the session-6 rule's: the highest score among the rows with arm rate
+>= 0.8 and at most 1 ID switch per video.
 """
 
 from __future__ import annotations
@@ -28,13 +36,16 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 TRAIN = {"pres_threshold": 0.5, "filter_min_mass": 4.0}  # the setting the shipped model was trained with
-SETTINGS: dict[str, dict[str, float]] = {
+SETTINGS: dict[str, dict[str, float | str]] = {
     "train": TRAIN,
     **{f"mass{m}": {**TRAIN, "filter_min_mass": float(m)} for m in (6, 8, 12, 16, 24)},
     **{f"pres{t}": {**TRAIN, "pres_threshold": t} for t in (0.3, 0.6, 0.7, 0.8, 0.9)},
     "pres0.7_mass24": {"pres_threshold": 0.7, "filter_min_mass": 24.0},
     "as_is": {},  # the checkpoint's own inference options
+    "posterior": {"readout": "posterior"},  # labels from the SGMM posterior, the checkpoint's other options
+    "posterior_pres0.5": {"readout": "posterior", "pres_threshold": 0.5},
 }
+SESSION8 = ("as_is", "posterior", "posterior_pres0.5")  # settings of the shipped model under --rule session8
 SESSION6 = ("train", "pres0.7")  # settings of each new checkpoint under --rule session6
 COLS = [("ari_fg", "ARI-FG"), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
@@ -70,8 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", default="val", help="val (default); choosing settings on test is not clean practice")
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
-    p.add_argument("--rule", choices=("session5", "session6"), default="session5",
-                   help="session5: settings of one --checkpoint; session6: --checkpoints against the shipped model")
+    p.add_argument("--rule", choices=("session5", "session6", "session8"), default="session5",
+                   help="session5: settings of one --checkpoint; session6: --checkpoints against the shipped model; "
+                        "session8: the label readout of one --checkpoint")
     p.add_argument("--checkpoints", default="", help="--rule session6: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
@@ -91,8 +103,10 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
         jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in SESSION6]
+    elif args.rule == "session8":
+        jobs = [(n, args.checkpoint, n) for n in SESSION8]
     else:
-        names = [n for n in SETTINGS if n != "as_is"] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
+        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
         unknown = [n for n in names if n not in SETTINGS]
         if unknown:
             print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)
@@ -104,11 +118,12 @@ def main(argv: list[str] | None = None) -> int:
         set_inference_options(model, [f"{k}={v}" for k, v in SETTINGS[n].items()])
         folder = VideoFolder(Path(args.data) / args.split, model.cfg.image_size, limit=args.limit)
         vids = [v.name for v in folder.videos]
-        opts = {"checkpoint": shown(ck), "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass}
-        rows[row] = {"options": opts if args.rule == "session6" else SETTINGS[n],
+        opts = {"checkpoint": shown(ck), "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass,
+                "readout": model.cfg.readout}
+        rows[row] = {"options": opts if args.rule in ("session6", "session8") else SETTINGS[n],
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])
-    chosen = choose_session6(rows) if args.rule == "session6" else choose(rows)
+    chosen = choose_session6(rows) if args.rule in ("session6", "session8") else choose(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -118,8 +133,8 @@ def main(argv: list[str] | None = None) -> int:
     for n, r in rows.items():
         lines.append(f"| {n}{' (chosen)' if n == chosen else ''} | `{json.dumps(r['options'])}` | {r['score']:.3f} | "
                      + " | ".join(f"{r[k]:.3f}" for k, _ in COLS) + " |")
-    if args.rule == "session6":
-        lines += ["", f"Rule (session 6): the highest score (mean of ARI-FG, MSC-FG, ARI) among the rows with arm rate >= {ARM} "
+    if args.rule in ("session6", "session8"):
+        lines += ["", f"Rule ({args.rule}): the highest score (mean of ARI-FG, MSC-FG, ARI) among the rows with arm rate >= {ARM} "
                   f"and at most 1 ID switch per video -> **{chosen}**."]
     else:
         lines += ["", f"Rule: fewest ID switches per video with arm rate >= {ARM} and ARI-FG, MSC-FG, ARI each at most "

@@ -237,6 +237,41 @@ def test_labels_from_output_uses_track_ids():
     assert set(torch.unique(track).tolist()) - {0} <= present_ids
 
 
+def test_posterior_readout_is_the_sgmm_posterior():
+    """readout="posterior": responsibilities sum to one, are m_k N(x; mu_k, sigma_k) normalised (the same with the
+    loss computed or not), give absent candidates nothing, and the labels are their argmax; masks and tracks of
+    the default readout are unchanged."""
+    import dataclasses
+
+    from apex_tracker.checkpoint import set_inference_options
+
+    torch.manual_seed(0)
+    model = Apex(get_preset("test")).eval()
+    v, _ = _frames(32, 3)
+    x = torch.from_numpy(v.rgb).permute(0, 3, 1, 2).float()[None] / 255.0
+    base = model.infer(x)
+    assert all(o.resp is None for o in base)
+    set_inference_options(model, ["readout=posterior"])
+    assert model.cfg.readout == "posterior"
+    fast, full = model.infer(x), model.infer(x, need_loss=True)
+    for b, o, f in zip(base, fast, full):
+        torch.testing.assert_close(o.masks, b.masks)
+        assert torch.equal(o.ids, b.ids)
+        assert o.resp.shape == o.masks.shape
+        torch.testing.assert_close(o.resp.sum(1), torch.ones_like(o.resp[:, 0]))
+        torch.testing.assert_close(o.resp, f.resp, atol=1e-4, rtol=1e-4)
+        absent = (o.pres[0] < 0.5).nonzero().flatten()
+        assert len(absent) == 0 or float(o.resp[0, 1 + absent].max()) == 0.0
+        comp, _ = labels_from_output(o)
+        r = o.resp.clone()
+        r[:, 1:][o.pres < 0.5] = -1.0
+        assert torch.equal(comp, r.argmax(1))
+    with pytest.raises(ConfigError):
+        set_inference_options(model, ["readout=best"])
+    with pytest.raises(ConfigError):
+        dataclasses.replace(get_preset("test"), ablation="gaussian", readout="posterior").validate()
+
+
 def test_train_command_runs_and_resumes(tmp_path):
     from workcell.cli.main import main
 

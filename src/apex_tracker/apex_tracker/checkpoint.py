@@ -12,8 +12,10 @@ from apex_tracker.config import PRESETS, ApexConfig
 from apex_tracker.model import Apex
 from workcell.errors import CheckpointError, ConfigError
 
-# config fields that shape no tensor and may change at inference: object filtering (thesis sec. 4.3.3)
-INFERENCE_FIELDS = ("pres_threshold", "filter_min_mass")
+# config fields that shape no tensor and may change at inference: object filtering (thesis sec. 4.3.3) and
+# the readout of the labels (ApexConfig.readout)
+INFERENCE_FIELDS = ("pres_threshold", "filter_min_mass", "readout")
+TEXT_FIELDS = ("readout",)  # the others are numbers
 
 
 def save_model(model: Apex, path: Path | str, extra: dict | None = None) -> None:
@@ -52,13 +54,17 @@ def load_model(path: Path | str, preset: str | None = None) -> Apex:
     return model
 
 
-def parse_inference_options(items: list[str]) -> dict[str, float]:
-    """``KEY=VALUE`` strings -> {field: number} for INFERENCE_FIELDS; anything else is refused (ConfigError)."""
-    new: dict[str, float] = {}
+def parse_inference_options(items: list[str]) -> dict[str, float | str]:
+    """``KEY=VALUE`` strings -> {field: value} for INFERENCE_FIELDS (numbers, text for TEXT_FIELDS); anything else
+    is refused (ConfigError)."""
+    new: dict[str, float | str] = {}
     for item in items:
         key, sep, val = item.partition("=")
         if not sep or key not in INFERENCE_FIELDS:
             raise ConfigError(f"--set {item!r}: expected KEY=VALUE with KEY one of {', '.join(INFERENCE_FIELDS)}")
+        if key in TEXT_FIELDS:
+            new[key] = val
+            continue
         try:
             new[key] = float(val)
         except ValueError as exc:

@@ -12,6 +12,7 @@ from typing import Any
 from workcell.errors import ConfigError
 
 ABLATIONS = ("none", "image_stn", "no_entropy", "scalor_norm", "gaussian", "gaussian_scalor_norm")
+READOUTS = ("masks", "posterior")
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,12 @@ class ApexConfig:
     pres_prior_disc: float = 0.1  # Bernoulli prior of a discovered object's presence
     pres_prior_prop: float = 0.95  # Bernoulli prior that a present object stays present
     pres_threshold: float = 0.5  # object filtering: slots below this are dropped
+    # inference only: which per-pixel weights the published labels are the argmax of. "masks": the SGMM mixing
+    # weights m_k of eq. 4.11-4.12 (the thesis's segmentation masks). "posterior": the SGMM's posterior
+    # responsibilities r_k = m_k N(x; mu_k, sigma_k) / sum_j m_j N(x; mu_j, sigma_j) given the frame, so a pixel that
+    # a faint component paints well and the background does not goes to the component (needs the background and
+    # object colours at inference: slower). Training is the same either way (docs/apex.md, session 8)
+    readout: str = "masks"
     # object filtering by mask mass (training and inference): a candidate counts as present (track id, carried
     # to the next frame) only if its mask m_k exceeds 1/2 (the majority of the mixture weight) in at least this
     # many pixels; the P carried slots are the present ones with the most such pixels. 0 = by presence alone,
@@ -124,6 +131,10 @@ class ApexConfig:
             raise ConfigError(f"image_size must be a power of two >= 32, got {self.image_size}")
         if self.ablation not in ABLATIONS:
             raise ConfigError(f"unknown ablation {self.ablation!r}; known: {', '.join(ABLATIONS)}")
+        if self.readout not in READOUTS:
+            raise ConfigError(f"unknown readout {self.readout!r}; known: {', '.join(READOUTS)}")
+        if self.readout == "posterior" and self.gaussian_likelihood:
+            raise ConfigError("readout 'posterior' needs the SGMM likelihood (not the gaussian ablations)")
         if not 0 < self.min_scale < self.max_scale <= 1.0:
             raise ConfigError("need 0 < min_scale < max_scale <= 1")
         if self.grid < 1 or self.max_objects < 1:

@@ -276,6 +276,9 @@ class FrameOutput:
     loglik: Tensor  # (B,) log p(x_t | z_t) summed over pixels
     kl: Tensor  # (B,) KL terms of this frame
     entropy: Tensor  # (B,) eq. 4.21 for this frame
+    # (B, 1+K1, H, W) SGMM posterior responsibilities r_k = m_k N(x; mu_k, sigma_k) / sum_j m_j N(x; mu_j, sigma_j),
+    # computed at inference when ``cfg.readout == "posterior"`` (then the labels are their argmax), else None
+    resp: Tensor | None = None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -436,8 +439,9 @@ class Apex(nn.Module):
         # placed channels: rgb (3), alpha + c (1, zero outside => alpha = -c outside), softplus(alpha) (1)
         # placed channels: alpha + c (zero outside => alpha = -c outside), softplus(alpha) (zero outside),
         # and rgb (only when the likelihood is needed)
-        nc = 5 if need_loss else 2
-        canv_p = place(self._patch_channels(rgb_p, alpha_p, need_loss), box_p.reshape(B * P, 4), H)
+        with_rgb = need_loss or cfg.readout == "posterior"  # the posterior readout needs the object colours
+        nc = 5 if with_rgb else 2
+        canv_p = place(self._patch_channels(rgb_p, alpha_p, with_rgb), box_p.reshape(B * P, 4), H)
         canv_p = canv_p.view(B, P, nc, H, W)
         if sample:
             z_pres_p = relaxed_bernoulli(q_p, tau)
@@ -459,7 +463,7 @@ class Apex(nn.Module):
         dwhat_mu, dwhat_std = split_gaussian(self.what_head(h_what_d))
         z_what_d = draw(dwhat_mu, dwhat_std)  # (B*D, Dw)
         rgb_d, alpha_d = self.decoder(z_what_d)
-        canv_d = place(self._patch_channels(rgb_d, alpha_d, need_loss), box_d.reshape(B * D, 4), H)
+        canv_d = place(self._patch_channels(rgb_d, alpha_d, with_rgb), box_d.reshape(B * D, 4), H)
         canv_d = canv_d.view(B, D, nc, H, W)
         p_context = context_term(scope, canv_d[:, :, 1])  # eq. 4.18, (B, D)
         cd = cells.flatten(2).transpose(1, 2)  # (B, D, F)
@@ -489,11 +493,16 @@ class Apex(nn.Module):
         if not need_loss:
             zero = x.new_zeros(B)
             masks = torch.cat([m_bg[:, None], masks_fg], 1)
+            resp = None
+            if cfg.readout == "posterior":
+                mu_bg = self.background.decode(self.background.encode(x, m_bg[:, None])[0])
+                joint = self._joint_loglik(x, masks, torch.cat([mu_bg[:, None], canv[:, :, 2:5]], 1))
+                resp = _responsibilities(joint, z_pres)
             loglik = zero
             recon = torch.zeros_like(x)
             kl = entropy = zero
         else:
-            masks, recon, loglik, kl, entropy = self._loss_terms(
+            masks, recon, loglik, kl, entropy, resp = self._loss_terms(
                 x, m_bg, masks_fg, m_fg, canv, z_pres_p, z_pres_d, q_keep, q_d, pres_prev, kl_prop_cont, kl_disc_cont
             )
         owned = (masks_fg.detach() > 0.5).float().sum((2, 3))  # (B, K1) pixels where m_k holds the majority
@@ -512,6 +521,7 @@ class Apex(nn.Module):
             loglik=loglik,
             kl=kl,
             entropy=entropy,
+            resp=resp,
         )
         return out, new_state
 
@@ -522,7 +532,6 @@ class Apex(nn.Module):
         cfg = self.cfg
         B = x.shape[0]
         P, D = cfg.max_objects, cfg.num_cells
-        K1 = P + D
         mu_fg = canv[:, :, 2:5]  # (B, K1, 3, H, W)
         # --- background -------------------------------------------------------------------------
         bg_mu_q, bg_std_q = self.background.encode(x, m_bg[:, None])
@@ -535,13 +544,15 @@ class Apex(nn.Module):
         masks = torch.cat([m_bg[:, None], masks_fg], 1)  # (B, 1+K1, H, W)
         means = torch.cat([mu_bg[:, None], mu_fg], 1)  # (B, 1+K1, 3, H, W)
         recon = (masks[:, :, None] * means).sum(1)
+        resp = None
         if cfg.gaussian_likelihood:
             loglik = _log_normal(x, recon, cfg.sigma_fg).sum((1, 2, 3))
         else:
-            sig = torch.full((1 + K1,), cfg.sigma_fg, device=x.device)
-            sig[0] = cfg.sigma_bg
-            comp = _log_normal(x[:, None], means, sig[None, :, None, None, None]).sum(2)  # (B, 1+K1, H, W)
-            loglik = torch.logsumexp(torch.log(masks.clamp_min(1e-10)) + comp, dim=1).sum((1, 2))
+            joint = self._joint_loglik(x, masks, means)
+            lse = torch.logsumexp(joint, dim=1)  # (B, H, W)
+            loglik = lse.sum((1, 2))
+            if cfg.readout == "posterior" and not self.training:
+                resp = _responsibilities(joint.detach(), torch.cat([z_pres_p, z_pres_d], 1).detach())
 
         # --- KL (eq. 4.20): continuous latents weighted by presence (eq. 4.5-4.6) ------------------
         kl_pres_p = bernoulli_kl(q_keep, cfg.pres_prior_prop) * pres_prev  # absent slots carry no KL
@@ -555,7 +566,16 @@ class Apex(nn.Module):
         # --- mask entropy loss (eq. 4.21) --------------------------------------------------------
         mk = masks_fg.clamp_min(1e-10)
         entropy = -(m_fg[:, None] * mk * torch.log(mk)).sum((1, 2, 3))
-        return masks, recon, loglik, kl, entropy
+        return masks, recon, loglik, kl, entropy, resp
+
+    def _joint_loglik(self, x: Tensor, masks: Tensor, means: Tensor) -> Tensor:
+        """SGMM terms log m_k + log N(x; mu_k, sigma_k) (eq. 4.1; sigma_bg for component 0, sigma_fg for the rest).
+        x (B, 3, H, W), masks (B, 1+K1, H, W), means (B, 1+K1, 3, H, W) -> (B, 1+K1, H, W), fp32."""
+        cfg = self.cfg
+        sig = torch.full((masks.shape[1],), cfg.sigma_fg, device=x.device)
+        sig[0] = cfg.sigma_bg
+        comp = _log_normal(x[:, None].float(), means.float(), sig[None, :, None, None, None]).sum(2)
+        return torch.log(masks.float().clamp_min(1e-10)) + comp
 
     def _next_state(
         self, x, state, lstm, q_p, q_d, box_p, box_d, z_what_p, z_what_d, z_pres, h_where, h_what, h_pres, h_what_d, owned
@@ -683,10 +703,18 @@ def _log_normal(x: Tensor, mu: Tensor, sigma: float | Tensor) -> Tensor:
     return -0.5 * ((x - mu) / sigma_t).pow(2) - torch.log(sigma_t) - 0.5 * math.log(2 * math.pi)
 
 
+def _responsibilities(joint: Tensor, z_pres: Tensor) -> Tensor:
+    """SGMM posterior over the background and the present candidates (z_pres > 0.5; an absent one's tiny
+    mixing weight gets no share): joint (B, 1+K1, H, W) log m_k N(x; mu_k, sigma_k), z_pres (B, K1) -> (B, 1+K1, H, W)."""
+    keep = torch.cat([torch.ones_like(z_pres[:, :1]), (z_pres > 0.5).to(z_pres.dtype)], 1) > 0.5  # (B, 1+K1)
+    return torch.softmax(joint.masked_fill(~keep[..., None, None], float("-inf")), dim=1)
+
+
 def labels_from_output(out: FrameOutput) -> tuple[Tensor, Tensor]:
-    """Argmax labels. Returns (B, H, W) long component index (0 = background, k = candidate k-1)
-    and (B, H, W) long track-id image (0 = background)."""
-    m = out.masks.clone()
+    """Argmax labels: of the posterior responsibilities when the frame has them (``ApexConfig.readout`` =
+    "posterior"), else of the mixing weights m_k. Returns (B, H, W) long component index (0 = background,
+    k = candidate k-1) and (B, H, W) long track-id image (0 = background). Absent candidates get no pixel."""
+    m = (out.resp if out.resp is not None else out.masks).clone()
     absent = out.pres < 0.5  # (B, K1)
     m[:, 1:][absent] = -1.0
     comp = m.argmax(1)
