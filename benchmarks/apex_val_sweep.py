@@ -24,7 +24,10 @@ while trying it): the readout of the labels (`ApexConfig.readout`). The candidat
 is (`as_is`: the argmax of the mixing weights m_k, threshold 0.7) and the same weights with the argmax of the
 SGMM posterior responsibilities at the shipped threshold 0.7 (`posterior`) and at the trained 0.5
 (`posterior_pres0.5`). The choice is the session-6 rule's: the highest score among the rows with arm rate
->= 0.8 and at most 1 ID switch per video.
+>= 0.8 and at most 1 ID switch per video. It chose `posterior`.
+`--rule session8b` (fixed after that and before these rows were scored): `posterior` against `posterior_filter`
+(the object filtering also counts pixels by the posterior) at 0.7 and 0.5, by the same rule; the test split is
+run once, with the setting chosen here.
 """
 
 from __future__ import annotations
@@ -44,8 +47,11 @@ SETTINGS: dict[str, dict[str, float | str]] = {
     "as_is": {},  # the checkpoint's own inference options
     "posterior": {"readout": "posterior"},  # labels from the SGMM posterior, the checkpoint's other options
     "posterior_pres0.5": {"readout": "posterior", "pres_threshold": 0.5},
+    "posterior_filter": {"readout": "posterior_filter"},  # + the object filter counts pixels by the posterior
+    "posterior_filter_pres0.5": {"readout": "posterior_filter", "pres_threshold": 0.5},
 }
 SESSION8 = ("as_is", "posterior", "posterior_pres0.5")  # settings of the shipped model under --rule session8
+SESSION8B = ("posterior", "posterior_filter", "posterior_filter_pres0.5")  # --rule session8b
 SESSION6 = ("train", "pres0.7")  # settings of each new checkpoint under --rule session6
 COLS = [("ari_fg", "ARI-FG"), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
@@ -81,9 +87,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", default="val", help="val (default); choosing settings on test is not clean practice")
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
-    p.add_argument("--rule", choices=("session5", "session6", "session8"), default="session5",
+    p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b"), default="session5",
                    help="session5: settings of one --checkpoint; session6: --checkpoints against the shipped model; "
-                        "session8: the label readout of one --checkpoint")
+                        "session8 / session8b: the label readout of one --checkpoint")
     p.add_argument("--checkpoints", default="", help="--rule session6: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
@@ -103,10 +109,10 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
         jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in SESSION6]
-    elif args.rule == "session8":
-        jobs = [(n, args.checkpoint, n) for n in SESSION8]
+    elif args.rule in ("session8", "session8b"):
+        jobs = [(n, args.checkpoint, n) for n in (SESSION8 if args.rule == "session8" else SESSION8B)]
     else:
-        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
+        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8, *SESSION8B)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
         unknown = [n for n in names if n not in SETTINGS]
         if unknown:
             print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)
@@ -120,10 +126,10 @@ def main(argv: list[str] | None = None) -> int:
         vids = [v.name for v in folder.videos]
         opts = {"checkpoint": shown(ck), "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass,
                 "readout": model.cfg.readout}
-        rows[row] = {"options": opts if args.rule in ("session6", "session8") else SETTINGS[n],
+        rows[row] = {"options": opts if args.rule != "session5" else SETTINGS[n],
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])
-    chosen = choose_session6(rows) if args.rule in ("session6", "session8") else choose(rows)
+    chosen = choose_session6(rows) if args.rule != "session5" else choose(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -133,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     for n, r in rows.items():
         lines.append(f"| {n}{' (chosen)' if n == chosen else ''} | `{json.dumps(r['options'])}` | {r['score']:.3f} | "
                      + " | ".join(f"{r[k]:.3f}" for k, _ in COLS) + " |")
-    if args.rule in ("session6", "session8"):
+    if args.rule != "session5":
         lines += ["", f"Rule ({args.rule}): the highest score (mean of ARI-FG, MSC-FG, ARI) among the rows with arm rate >= {ARM} "
                   f"and at most 1 ID switch per video -> **{chosen}**."]
     else:

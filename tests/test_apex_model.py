@@ -266,6 +266,14 @@ def test_posterior_readout_is_the_sgmm_posterior():
         r = o.resp.clone()
         r[:, 1:][o.pres < 0.5] = -1.0
         assert torch.equal(comp, r.argmax(1))
+    # posterior_filter: the object filter counts a candidate's pixels by the posterior; the labels stay its argmax
+    set_inference_options(model, ["readout=posterior_filter", "filter_min_mass=4"])
+    for o in model.infer(x):
+        comp, track = labels_from_output(o)
+        owned = (o.resp[:, 1:] > 0.5).float().sum((2, 3))  # (1, K1)
+        tracked = o.ids[0] > 0
+        assert bool((owned[0][tracked] >= 4).all())  # a tracked candidate owns >= filter_min_mass posterior pixels
+        assert set(torch.unique(track).tolist()) - {0} <= set(o.ids[0][tracked].tolist())
     with pytest.raises(ConfigError):
         set_inference_options(model, ["readout=best"])
     with pytest.raises(ConfigError):

@@ -12,7 +12,7 @@ from typing import Any
 from workcell.errors import ConfigError
 
 ABLATIONS = ("none", "image_stn", "no_entropy", "scalor_norm", "gaussian", "gaussian_scalor_norm")
-READOUTS = ("masks", "posterior")
+READOUTS = ("masks", "posterior", "posterior_filter")
 
 
 @dataclass(frozen=True)
@@ -49,7 +49,9 @@ class ApexConfig:
     # weights m_k of eq. 4.11-4.12 (the thesis's segmentation masks). "posterior": the SGMM's posterior
     # responsibilities r_k = m_k N(x; mu_k, sigma_k) / sum_j m_j N(x; mu_j, sigma_j) given the frame, so a pixel that
     # a faint component paints well and the background does not goes to the component (needs the background and
-    # object colours at inference: slower). Training is the same either way (docs/apex.md, session 8)
+    # object colours at inference: slower). "posterior_filter": the same labels, and the object filtering
+    # (filter_min_mass, the carried slots) also counts a candidate's pixels by the posterior (r_k > 1/2) instead of
+    # m_k > 1/2. Training is the same either way (docs/apex.md, session 8)
     readout: str = "masks"
     # object filtering by mask mass (training and inference): a candidate counts as present (track id, carried
     # to the next frame) only if its mask m_k exceeds 1/2 (the majority of the mixture weight) in at least this
@@ -133,8 +135,8 @@ class ApexConfig:
             raise ConfigError(f"unknown ablation {self.ablation!r}; known: {', '.join(ABLATIONS)}")
         if self.readout not in READOUTS:
             raise ConfigError(f"unknown readout {self.readout!r}; known: {', '.join(READOUTS)}")
-        if self.readout == "posterior" and self.gaussian_likelihood:
-            raise ConfigError("readout 'posterior' needs the SGMM likelihood (not the gaussian ablations)")
+        if self.readout != "masks" and self.gaussian_likelihood:
+            raise ConfigError(f"readout {self.readout!r} needs the SGMM likelihood (not the gaussian ablations)")
         if not 0 < self.min_scale < self.max_scale <= 1.0:
             raise ConfigError("need 0 < min_scale < max_scale <= 1")
         if self.grid < 1 or self.max_objects < 1:

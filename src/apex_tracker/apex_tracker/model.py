@@ -277,7 +277,8 @@ class FrameOutput:
     kl: Tensor  # (B,) KL terms of this frame
     entropy: Tensor  # (B,) eq. 4.21 for this frame
     # (B, 1+K1, H, W) SGMM posterior responsibilities r_k = m_k N(x; mu_k, sigma_k) / sum_j m_j N(x; mu_j, sigma_j),
-    # computed at inference when ``cfg.readout == "posterior"`` (then the labels are their argmax), else None
+    # computed at inference when ``cfg.readout`` is "posterior" or "posterior_filter" (then the labels are their
+    # argmax), else None
     resp: Tensor | None = None
 
 
@@ -439,7 +440,8 @@ class Apex(nn.Module):
         # placed channels: rgb (3), alpha + c (1, zero outside => alpha = -c outside), softplus(alpha) (1)
         # placed channels: alpha + c (zero outside => alpha = -c outside), softplus(alpha) (zero outside),
         # and rgb (only when the likelihood is needed)
-        with_rgb = need_loss or cfg.readout == "posterior"  # the posterior readout needs the object colours
+        posterior = cfg.readout != "masks"
+        with_rgb = need_loss or posterior  # the posterior readout needs the object colours
         nc = 5 if with_rgb else 2
         canv_p = place(self._patch_channels(rgb_p, alpha_p, with_rgb), box_p.reshape(B * P, 4), H)
         canv_p = canv_p.view(B, P, nc, H, W)
@@ -494,7 +496,7 @@ class Apex(nn.Module):
             zero = x.new_zeros(B)
             masks = torch.cat([m_bg[:, None], masks_fg], 1)
             resp = None
-            if cfg.readout == "posterior":
+            if posterior:
                 mu_bg = self.background.decode(self.background.encode(x, m_bg[:, None])[0])
                 joint = self._joint_loglik(x, masks, torch.cat([mu_bg[:, None], canv[:, :, 2:5]], 1))
                 resp = _responsibilities(joint, z_pres)
@@ -506,6 +508,8 @@ class Apex(nn.Module):
                 x, m_bg, masks_fg, m_fg, canv, z_pres_p, z_pres_d, q_keep, q_d, pres_prev, kl_prop_cont, kl_disc_cont
             )
         owned = (masks_fg.detach() > 0.5).float().sum((2, 3))  # (B, K1) pixels where m_k holds the majority
+        if cfg.readout == "posterior_filter" and resp is not None:  # inference: pixels the posterior gives k
+            owned = (resp[:, 1:] > 0.5).float().sum((2, 3))
         out_state_and_output = self._next_state(
             x, state, lstm, q_p, q_d, box_p, box_d, z_what_p, z_what_d, z_pres, h_where, h_what, h_pres, h_what_d, owned
         )
@@ -551,7 +555,7 @@ class Apex(nn.Module):
             joint = self._joint_loglik(x, masks, means)
             lse = torch.logsumexp(joint, dim=1)  # (B, H, W)
             loglik = lse.sum((1, 2))
-            if cfg.readout == "posterior" and not self.training:
+            if cfg.readout != "masks" and not self.training:
                 resp = _responsibilities(joint.detach(), torch.cat([z_pres_p, z_pres_d], 1).detach())
 
         # --- KL (eq. 4.20): continuous latents weighted by presence (eq. 4.5-4.6) ------------------
@@ -711,8 +715,8 @@ def _responsibilities(joint: Tensor, z_pres: Tensor) -> Tensor:
 
 
 def labels_from_output(out: FrameOutput) -> tuple[Tensor, Tensor]:
-    """Argmax labels: of the posterior responsibilities when the frame has them (``ApexConfig.readout`` =
-    "posterior"), else of the mixing weights m_k. Returns (B, H, W) long component index (0 = background,
+    """Argmax labels: of the posterior responsibilities when the frame has them (``ApexConfig.readout`` not
+    "masks"), else of the mixing weights m_k. Returns (B, H, W) long component index (0 = background,
     k = candidate k-1) and (B, H, W) long track-id image (0 = background). Absent candidates get no pixel."""
     m = (out.resp if out.resp is not None else out.masks).clone()
     absent = out.pres < 0.5  # (B, K1)
