@@ -7,8 +7,11 @@
 #
 # Data are generated first when missing (pushing: 800/40/100 videos, about 27 min with one worker;
 # tabletop: 2000/200/200 scenes, about 13 min with two workers). Runs go to runs/repro_*; the result
-# is written to models/<name>_repro (the shipped models/ are not touched). Wall times are the
-# --max-minutes of the shipped runs, so a busier machine gets fewer iterations in the same time.
+# is written to models/<name>_repro (the shipped models/ are not touched). DreamUp3D's wall times are
+# the --max-minutes of the shipped runs, so a busier machine gets fewer iterations in the same time.
+# APEX stops at the shipped runs' iteration counts instead (--stop-at 4890 / 3871: where their
+# --max-minutes stopped them), so with one thread it repeats the shipped weights bit for bit and then
+# says so; a slower machine takes longer than the shipped 112 min.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 usage() { sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; }
@@ -27,16 +30,19 @@ case "$1" in
       [[ -f data/pushing/$s/DONE ]] || $WC dataset generate pushing --out data/pushing --split "$s" --scenes "$n" --workers 1
     done
     # stage 1: the cpu preset (session 3's shipped model)
-    $WC train apex --config cpu --data data/pushing --out runs/repro_apex_stage1 --threads 1 --max-minutes 60 --resume
+    $WC train apex --config cpu --data data/pushing --out runs/repro_apex_stage1 --threads 1 --stop-at 4890 --resume
     # stage 2: residual propagation, propagated presence by mask mass, fine-tuned from stage 1
     $WC train apex --config cpu --data data/pushing --out runs/repro_apex_stage2 --init runs/repro_apex_stage1/best.pt \
-      --set prop_residual=true --set prop_keep_by_mass=true --threads 1 --max-minutes 52
-    # the inference option chosen on val in session 5 (benchmarks/apex_val_sweep.py); weights unchanged
+      --set prop_residual=true --set prop_keep_by_mass=true --threads 1 --stop-at 3871
+    # the inference options chosen on val in sessions 5 and 8 (benchmarks/apex_val_sweep.py); weights unchanged
+    OPTS=(--set pres_threshold=0.7 --set readout=posterior)
     $PY -m apex_tracker.evaluate --checkpoint runs/repro_apex_stage2/best.pt --data data/pushing --split test \
-      --set pres_threshold=0.7 --out runs/repro_apex_stage2/eval_test.json
+      "${OPTS[@]}" --out runs/repro_apex_stage2/eval_test.json
     $PY -m apex_tracker.card --run runs/repro_apex_stage2 --out models/apex_cpu_repro \
-      --eval runs/repro_apex_stage2/eval_test.json --data data/pushing --test test --set pres_threshold=0.7 \
+      --eval runs/repro_apex_stage2/eval_test.json --data data/pushing --test test "${OPTS[@]}" \
       --command "scripts/reproduce_models.sh apex"
+    $PY -m apex_tracker.checkpoint models/apex_cpu_repro/model.pt --compare models/apex_cpu/model.pt \
+      || echo "not the shipped weights (another CPU, torch build or thread count does other arithmetic)"
     ;;
   dreamup3d)
     [[ -f data/tabletop/test/DONE ]] || $WC dataset generate tabletop --out data/tabletop --split all --workers 2

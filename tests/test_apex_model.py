@@ -449,3 +449,18 @@ def test_repo_relative_paths_in_result_files(tmp_path):
     assert repo_relative(REPO_ROOT / "runs" / "x" / ".." / "y" / "best.pt") == "runs/y/best.pt"
     outside = tmp_path / "best.pt"
     assert repo_relative(outside) == str(outside)
+
+
+def test_drop_arm_segments_removes_only_segments_mostly_on_the_arm():
+    """The MOT breakdown `mot_arm_ignored`: a predicted segment with > 50 % of its pixels on the arm is removed
+    (as MOT16 removes predictions matched to distractors); one mostly off the arm stays whole."""
+    from apex_tracker.evaluate import drop_arm_segments
+
+    pred = np.zeros((1, 8, 8), np.int64)
+    robot = np.zeros((1, 8, 8), bool)
+    robot[0, :, :4] = True
+    pred[0, 0:2, 0:4] = 3  # all on the arm
+    pred[0, 4:6, 2:8] = 5  # a third on the arm
+    out = drop_arm_segments(pred, robot)
+    assert not (out == 3).any() and (out == 5).sum() == (pred == 5).sum()
+    assert pred[0, 0, 0] == 3  # the input is not changed

@@ -138,7 +138,8 @@ def test_node_tracks_a_pushed_object_over_dds() -> None:
             rclpy.shutdown(context=context)
     if not tracked:
         # the node's mechanics above all passed; the shipped cpu checkpoint itself does not keep the pushed
-        # object as one track here (session 4: it tracks what it segments, 1.05 ID switches per held-out video,
-        # but misses 53 % of the object instances: docs/apex.md). Declared, not hidden: XFAIL until it does.
+        # object as one track here (session 8: it segments the object in every frame of this episode, but its
+        # track id changes, 1.17 ID switches per held-out video: docs/apex.md). Declared, not hidden: XFAIL until
+        # it does.
         why = "is not segmented (background) in most frames" if track == 0 else "does not keep one track id"
         pytest.xfail(f"with the shipped APEX checkpoint the pushed object {why}: labels {labels}")

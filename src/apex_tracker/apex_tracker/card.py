@@ -33,6 +33,7 @@ KEYS = [
     ("mot_false_positives", "FP %", None),
     ("mot_misses", "Miss %", None),
     ("mot_with_robot_mota", "MOTA (objects + arm as a track)", None),
+    ("mot_arm_ignored_mota", "MOTA (objects; segments mostly on the arm ignored)", None),
     ("robot_segmented_rate", "arm segmented (frames with arm visible)", 0.8),
     ("robot_single_component_rate", "arm as one component IoU > 0.5", None),
 ]
@@ -138,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         f"- batch {cfg.batch_size} x {cfg.seq_len}-frame clips, Adam lr {cfg.lr}, bf16 autocast: {cfg.bf16}, torch threads: {cfg.threads}",
         f"- wall time: {float(last['elapsed']) / 60:.0f} min of training on the shared 2-core CPU VM (one core's worth, "
         "nice 5, jemalloc)",
-        "- inference options (object filtering): " + ", ".join(
+        "- inference options (object filtering, label readout): " + ", ".join(
             f"{k} {getattr(cfg, k)}" + ("" if getattr(cfg, k) == trained[k] else f" (trained with {trained[k]})") for k in INFERENCE_FIELDS),
         "",
         "## Metrics",

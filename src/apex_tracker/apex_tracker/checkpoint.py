@@ -80,8 +80,21 @@ def set_inference_options(model: Apex, items: list[str]) -> None:
         model.cfg = dataclasses.replace(model.cfg, **new).validate()
 
 
+def compare_weights(a: Path | str, b: Path | str) -> list[str]:
+    """The tensors in which two checkpoints differ (name and largest absolute difference), [] when every weight is
+    bit-identical; the inference options are not compared."""
+    sa, sb = load_model(a).state_dict(), load_model(b).state_dict()
+    diff = [f"{k}: only in one" for k in sorted(set(sa) ^ set(sb))]
+    for k in sorted(set(sa) & set(sb)):
+        if sa[k].shape != sb[k].shape:
+            diff.append(f"{k}: shape {tuple(sa[k].shape)} vs {tuple(sb[k].shape)}")
+        elif not torch.equal(sa[k], sb[k]):
+            diff.append(f"{k}: max |difference| {float((sa[k].float() - sb[k].float()).abs().max()):.3g}")
+    return diff
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m apex_tracker.checkpoint MODEL.pt [--set KEY=VALUE ...]``"""
+    """``python -m apex_tracker.checkpoint MODEL.pt [--set KEY=VALUE ...]``, ``... --compare A.pt B.pt``"""
     import argparse
 
     p = argparse.ArgumentParser(
@@ -89,10 +102,17 @@ def main(argv: list[str] | None = None) -> int:
         description="Show an APEX checkpoint's inference options, or change them in the file (--set; also its "
                     "config.json beside it); the weights are not touched.")
     p.add_argument("checkpoint", type=Path, help="model.pt")
+    p.add_argument("--compare", type=Path, default=None, metavar="OTHER",
+                   help="only compare the weights with OTHER's: exit 0 when bit-identical, 1 when not (lists the tensors)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help=f"an inference option, one of {', '.join(INFERENCE_FIELDS)}; repeatable")
     args = p.parse_args(argv)
     try:
+        if args.compare is not None:
+            diff = compare_weights(args.checkpoint, args.compare)
+            print(f"{args.checkpoint} and {args.compare}: " + ("the same weights, bit for bit" if not diff else
+                  f"{len(diff)} tensors differ\n  " + "\n  ".join(diff)))
+            return 1 if diff else 0
         model = load_model(args.checkpoint)  # checks the file before anything is written
         old = {k: getattr(model.cfg, k) for k in INFERENCE_FIELDS}
         set_inference_options(model, args.set)

@@ -6,7 +6,10 @@ Ground truth conventions (the `pushing` dataset labels the robot as background, 
   the background, since APEX is meant to segment the arm (thesis fig. 4.3). The variant with the
   robot merged into the background is reported as ``ari_robot_as_bg``.
 - MOT: ground-truth tracks are the objects and, in ``mot_with_robot``, also the arm (one track).
-  ``mot`` (objects only) counts a predicted arm track as false positives.
+  ``mot`` (objects only) counts a predicted arm track as false positives. ``mot_arm_ignored`` (a breakdown,
+  not a bar) scores the objects only after removing, frame by frame, the predicted segments that lie mostly
+  (> 50 % of their pixels) on the arm, as MOT16 removes predictions matched to distractors before counting
+  false positives.
 - Robot segmented in a frame (where >= ROBOT_MIN_PIXELS robot pixels are visible): the predicted
   components that lie mostly (> 50% of their pixels) on the robot, taken together, have IoU > 0.5
   with the robot mask. ``robot_single`` is the stricter rate where one component alone has IoU > 0.5.
@@ -66,6 +69,19 @@ def robot_segmented(pred: np.ndarray, robot: np.ndarray) -> tuple[bool, bool]:
     return bool(iou > 0.5), single
 
 
+def drop_arm_segments(pred: np.ndarray, robot: np.ndarray) -> np.ndarray:
+    """(T, H, W) predicted labels with the segments lying mostly (> 50 % of their pixels) on the arm set to 0."""
+    out = pred.copy()
+    for t in range(pred.shape[0]):
+        for lab in np.unique(pred[t]):
+            if lab == 0:
+                continue
+            m = pred[t] == lab
+            if np.logical_and(m, robot[t]).sum() > 0.5 * m.sum():
+                out[t][m] = 0
+    return out
+
+
 def score_videos(
     model: Apex, videos: Iterable[Video], gt_full: Iterable[tuple[np.ndarray, np.ndarray]] | None = None
 ) -> dict[str, float]:
@@ -76,7 +92,7 @@ def score_videos(
 
     model.eval()
     rows: list[dict[str, float]] = []
-    mot_obj, mot_rob = [], []
+    mot_obj, mot_rob, mot_ign = [], [], []
     rob_union = rob_single = rob_frames = 0
     gt_iter = iter(gt_full) if gt_full is not None else None
     n_videos = 0
@@ -105,6 +121,7 @@ def score_videos(
                 rob_single += s
         mot_obj.append((mask, tracks))
         mot_rob.append((with_robot, tracks))
+        mot_ign.append((mask, drop_arm_segments(tracks, robot)))
         n_videos += 1
     out: dict[str, float] = {"videos": float(n_videos), "frames": float(len(rows))}
     for k in rows[0] if rows else []:
@@ -112,7 +129,7 @@ def score_videos(
         vals = vals[np.isfinite(vals)]
         out[k] = float(vals.mean()) if len(vals) else float("nan")
         out[k + "_std"] = float(vals.std()) if len(vals) else float("nan")
-    for name, data in (("mot", mot_obj), ("mot_with_robot", mot_rob)):
+    for name, data in (("mot", mot_obj), ("mot_with_robot", mot_rob), ("mot_arm_ignored", mot_ign)):
         if data:
             s = mot_scores(data)
             for k in ("mota", "motp", "matches", "id_switches", "false_positives", "misses", "mostly_detected", "mostly_tracked"):
@@ -136,6 +153,8 @@ MD_ROWS = [
     ("mot_mota", "MOTA (objects)", ">= 40", 50.5), ("mot_motp", "MOTP (objects)", "", 83.2), ("mot_matches", "Match %", "", 79.7),
     ("mot_id_switches_per_video", "ID switches per video", "<= 1", None), ("mot_false_positives", "FP %", "", 29.2),
     ("mot_misses", "Miss %", "", 20.0), ("mot_with_robot_mota", "MOTA (objects + arm as a track)", "", None),
+    ("mot_arm_ignored_mota", "MOTA (objects; segments mostly on the arm ignored)", "", None),
+    ("mot_arm_ignored_false_positives", "FP % (segments mostly on the arm ignored)", "", None),
     ("robot_segmented_rate", "arm segmented (of frames with the arm visible)", ">= 0.8", None),
     ("robot_single_component_rate", "arm as one component (IoU > 0.5)", "", None),
 ]
@@ -193,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     _write_md(scores, args, argv)
     if args.figure is not None and folder.videos:
         video_figure(model, folder.videos[0], args.figure)
-    for k in ("ari_fg", "msc_fg", "ari", "msc", "mot_mota", "mot_id_switches_per_video", "mot_with_robot_mota",
+    for k in ("ari_fg", "msc_fg", "ari", "msc", "mot_mota", "mot_id_switches_per_video", "mot_with_robot_mota", "mot_arm_ignored_mota",
               "robot_segmented_rate", "robot_single_component_rate"):
         print(f"{k:32s} {scores.get(k, float('nan')):.3f}")
     return 0

@@ -39,6 +39,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reinit", action="append", default=[], metavar="MODULE",
                    help="with --init: re-initialise this submodule as a newly built model has it (repeatable), e.g. --reinit prop_where_head")
     p.add_argument("--max-minutes", type=float, default=None, help="stop (with a checkpoint) after this wall time")
+    p.add_argument("--stop-at", type=int, default=None, metavar="N",
+                   help="stop after iteration N (a final validation and a checkpoint, as --max-minutes does) without "
+                        "changing the preset's iteration count, so the schedules stay those of the full run: repeats a "
+                        "time-limited run on a machine of another speed")
     p.add_argument("--iterations", type=int, default=None, help="override the preset's iteration count")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: the preset's)")
     p.add_argument("--ablation", choices=ABLATIONS, default=None, help="thesis Table 4.3 ablation")
@@ -178,6 +182,9 @@ def run(args: argparse.Namespace) -> int:
     while it < cfg.iterations:
         if args.max_minutes is not None and time.time() - t_start > 60 * args.max_minutes:
             print(f"stopping at --max-minutes {args.max_minutes}")
+            break
+        if args.stop_at is not None and it >= args.stop_at:
+            print(f"stopping at --stop-at {args.stop_at}")
             break
         if train_folder is not None and it % 200 == 0 and not train_folder.complete:
             n = train_folder.rescan()
