@@ -19,17 +19,11 @@ import torch.nn.functional as Fn
 from apex_tracker.checkpoint import load_model
 from apex_tracker.model import Apex, ApexState, box_to_pixels, labels_from_output
 from workcell.errors import InputError
+from workcell.paths import REPO_ROOT, repo_relative  # noqa: F401 - repo_relative re-exported for the apex tools
 from workcell.records import ObjectEstimate, RGBDFrame, SceneEstimate
 
-REPO_ROOT = Path(__file__).resolve().parents[3]
 DEFAULT_CHECKPOINT = REPO_ROOT / "models" / "apex_cpu" / "model.pt"
 MAX_LABEL = 65534  # uint16 labels; 65535 means "unlabeled" in vision_msgs
-
-
-def repo_relative(path: str | Path) -> str:
-    """``path`` as result files write it: relative to the repository when inside it (no machine's prefix)."""
-    p = Path(path).resolve()
-    return str(p.relative_to(REPO_ROOT)) if p.is_relative_to(REPO_ROOT) else str(path)
 
 
 class ApexPipeline:

@@ -33,6 +33,7 @@ from workcell.constants import (
     TOPIC_GT_OBJECTS,
     TOPIC_TF_STATIC,
 )
+from workcell.paths import repo_relative
 
 TOPICS = (TOPIC_COLOR_IMAGE, TOPIC_DEPTH_IMAGE, TOPIC_COLOR_INFO, TOPIC_DEPTH_INFO, TOPIC_GT_OBJECTS, TOPIC_TF_STATIC)
 
@@ -216,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
         "recorder_cpu_s": rec_cpu,
         "recorder_cpu_percent_of_one_core": 100.0 * rec_cpu / wall if wall > 0 else 0.0,
         "recorder_exit_code": rec_rc,
-        "fastdds_profile": env.get("FASTRTPS_DEFAULT_PROFILES_FILE", ""),
+        "fastdds_profile": repo_relative(env["FASTRTPS_DEFAULT_PROFILES_FILE"]) if env.get("FASTRTPS_DEFAULT_PROFILES_FILE") else "",
         "shm_segment_mb": args.shm_segment_mb or "as shipped",
         "niceness": os.nice(0),
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),

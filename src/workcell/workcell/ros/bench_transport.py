@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from workcell.env import fastdds_profile_path, ros_environment
+from workcell.paths import repo_relative
 
 DEFAULT_OUT = Path("benchmarks/results/ros_transport")
 TRANSPORTS = ("shm", "default")
@@ -130,7 +131,7 @@ def measure(transport: str, seconds: float, rate_hz: float, width: int, height: 
     sent = int(json.loads(pub_res.read_text())["sent"])  # fewer than seconds * rate when the CPU is short
     return {
         "transport": transport,
-        "profile": str(fastdds_profile_path()) if transport == "shm" else "Fast DDS defaults",
+        "profile": repo_relative(fastdds_profile_path()) if transport == "shm" else "Fast DDS defaults",
         "sent": sent,
         "color_received": int(lat.size),
         "depth_received": int(data["depth_received"]),
