@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from apex_tracker.checkpoint import load_model
+from apex_tracker.checkpoint import INFERENCE_FIELDS, load_model, set_inference_options
 from apex_tracker.config import PRESETS
 from apex_tracker.data import synthetic_video
 from apex_tracker.model import Apex
@@ -38,6 +38,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--input-size", type=int, default=128, help="side of the input colour frames")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--out", type=Path, default=REPO_ROOT / "benchmarks" / "results", help="results directory")
+    p.add_argument("--name", default="apex_fps", help="result file stem (default: apex_fps)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override an inference option of the checkpoint (repeatable), e.g. --set readout=masks")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         model, weights = load_model(args.checkpoint), repo_relative(args.checkpoint)
     else:
         model, weights = Apex(PRESETS[args.config]).eval(), f"random init of preset {args.config!r} (no checkpoint)"
+    set_inference_options(model, args.set)
     pipe = ApexPipeline(model)
     S = args.input_size
     video = synthetic_video(0, S, T=20)
@@ -65,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     t = np.array(times)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     res = {
-        "name": "apex_fps",
+        "name": args.name,
+        "options": {k: getattr(model.cfg, k) for k in INFERENCE_FIELDS},
         "what": "ApexPipeline.process per frame: resize + one APEX step + argmax masks + records",
         "weights": weights,
         "model_resolution": model.cfg.image_size,
@@ -87,11 +92,14 @@ def run(args: argparse.Namespace) -> int:
         "bf16": model.cfg.bf16,
     }
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "apex_fps.json").write_text(json.dumps(res, indent=2) + "\n")
+    (args.out / f"{args.name}.json").write_text(json.dumps(res, indent=2) + "\n")
     md = [
         "# APEX frame rate",
         "",
-        f"Command: `workcell bench apex --threads {args.threads} --frames {args.frames}`; weights: {weights}.",
+        f"Command: `workcell bench apex --threads {args.threads} --frames {args.frames}"
+        + "".join(f" --set {o}" for o in args.set) + ("" if args.name == "apex_fps" else f" --name {args.name}")
+        + f"`; weights: {weights}; inference options: "
+        + ", ".join(f"{k} {v}" for k, v in res["options"].items()) + ".",
         "",
         "| model resolution | input | threads | fps wall (median) | fps wall (mean) | latency median / p95 (ms) | model step (ms) | CPU ms / frame | fps from CPU time | bar (wall) |",
         "|---|---|---|---|---|---|---|---|---|---|",
@@ -102,6 +110,6 @@ def run(args: argparse.Namespace) -> int:
         f"Machine: {res['machine']} (shared with other jobs; torch {torch.__version__}).",
         "",
     ]
-    (args.out / "apex_fps.md").write_text("\n".join(md))
+    (args.out / f"{args.name}.md").write_text("\n".join(md))
     print("\n".join(md))
     return 0
