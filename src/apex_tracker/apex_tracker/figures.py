@@ -43,3 +43,65 @@ def video_figure(model: Apex, video: Video, path: Path | str, frames: int = 10, 
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(img).resize((img.shape[1] * scale, img.shape[0] * scale), Image.NEAREST).save(path)
     return path
+
+
+@torch.no_grad()
+def readout_figure(model: Apex, video: Video, path: Path | str, frames: int = 10, scale: int = 3) -> Path:
+    """Rows: input, tracks labelled by the mixing weights m_k (readout "masks"), the same tracks labelled by the
+    SGMM posterior (readout "posterior"), ground truth (objects + robot). The model's readout is restored."""
+    import dataclasses
+
+    from PIL import Image
+
+    model.eval()
+    x = torch.from_numpy(video.rgb).permute(0, 3, 1, 2).float()[None] / 255.0
+    keep = model.cfg
+    try:
+        labelled = []
+        for readout in ("masks", "posterior"):
+            model.cfg = dataclasses.replace(keep, readout=readout).validate()
+            labelled.append([labels_from_output(o)[1][0].numpy() for o in model.infer(x)])
+    finally:
+        model.cfg = keep
+    pal = _palette()
+    T = min(frames, len(labelled[0]))
+    rows = [[video.rgb[t] for t in range(T)]] + [[pal[lab[t] % len(pal)] for t in range(T)] for lab in labelled]
+    gts = []
+    for t in range(T):
+        gt = video.mask[t].astype(np.int64) * 7
+        gts.append(pal[np.where(video.robot_mask[t] & (video.mask[t] == 0), 4095, gt) % len(pal)])
+    rows.append(gts)
+    img = np.concatenate([np.concatenate(r, 1) for r in rows], 0)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(img).resize((img.shape[1] * scale, img.shape[0] * scale), Image.NEAREST).save(path)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m apex_tracker.figures`: the labels of the two readouts side by side for some videos of a split."""
+    import argparse
+
+    from apex_tracker.checkpoint import load_model
+    from apex_tracker.data import VideoFolder
+
+    p = argparse.ArgumentParser(prog="python -m apex_tracker.figures", description=main.__doc__)
+    p.add_argument("--checkpoint", type=Path, default=Path("models/apex_cpu/model.pt"), help="model.pt")
+    p.add_argument("--data", type=Path, default=Path("data/pushing"), help="pushing dataset directory")
+    p.add_argument("--split", default="val", help="split (default: val)")
+    p.add_argument("--videos", default="0", help="comma-separated indices of the split's videos (default: 0)")
+    p.add_argument("--frames", type=int, default=10, help="frames per video")
+    p.add_argument("--out", type=Path, required=True, help="PNG to write (one per video: _<index> before .png when several)")
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    model = load_model(args.checkpoint)
+    idx = [int(i) for i in args.videos.split(",") if i.strip()]
+    folder = VideoFolder(args.data / args.split, model.cfg.image_size, limit=max(idx) + 1)
+    for i in idx:
+        out = args.out if len(idx) == 1 else args.out.with_name(f"{args.out.stem}_{i}{args.out.suffix}")
+        print(readout_figure(model, folder.videos[i], out, frames=args.frames))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
