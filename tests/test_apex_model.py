@@ -464,3 +464,16 @@ def test_drop_arm_segments_removes_only_segments_mostly_on_the_arm():
     out = drop_arm_segments(pred, robot)
     assert not (out == 3).any() and (out == 5).sum() == (pred == 5).sum()
     assert pred[0, 0, 0] == 3  # the input is not changed
+
+
+def test_readout_figure_writes_both_readouts_and_restores_the_config(tmp_path):
+    from PIL import Image
+
+    from apex_tracker.figures import readout_figure
+
+    model = Apex(get_preset("test")).eval()
+    v, _ = _frames(32, 3)
+    before = model.cfg
+    path = readout_figure(model, v, tmp_path / "r.png", frames=3, scale=1)
+    assert model.cfg is before
+    assert Image.open(path).size == (3 * 32, 4 * 32)  # frames across; input, two readouts, ground truth down

@@ -48,8 +48,8 @@ class ApexConfig:
     # inference only: which per-pixel weights the published labels are the argmax of. "masks": the SGMM mixing
     # weights m_k of eq. 4.11-4.12 (the thesis's segmentation masks). "posterior": the SGMM's posterior
     # responsibilities r_k = m_k N(x; mu_k, sigma_k) / sum_j m_j N(x; mu_j, sigma_j) given the frame, so a pixel that
-    # a faint component paints well and the background does not goes to the component (needs the background and
-    # object colours at inference: slower). "posterior_filter": the same labels, and the object filtering
+    # a faint component paints well and the background does not goes to the component (computes the background and
+    # the object colours at inference too; no frame-rate difference measured beyond the noise, docs/apex.md). "posterior_filter": the same labels, and the object filtering
     # (filter_min_mass, the carried slots) also counts a candidate's pixels by the posterior (r_k > 1/2) instead of
     # m_k > 1/2. Training is the same either way (docs/apex.md, session 8)
     readout: str = "masks"

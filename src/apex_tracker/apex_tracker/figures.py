@@ -18,6 +18,12 @@ def _palette(n: int = 4096) -> np.ndarray:
     return pal
 
 
+def _ground_truth(video: Video, t: int, pal: np.ndarray) -> np.ndarray:
+    """Frame t's ground truth in colour: objects by label, the robot (where no object is) in one colour."""
+    gt = video.mask[t].astype(np.int64) * 7
+    return pal[np.where(video.robot_mask[t] & (video.mask[t] == 0), 4095, gt) % len(pal)]
+
+
 @torch.no_grad()
 def video_figure(model: Apex, video: Video, path: Path | str, frames: int = 10, scale: int = 3) -> Path:
     """Rows: input, reconstruction, predicted tracks (colour = track id), ground truth (objects + robot)."""
@@ -35,9 +41,7 @@ def video_figure(model: Apex, video: Video, path: Path | str, frames: int = 10, 
         rows[0].append(video.rgb[t])
         rows[1].append((o.recon[0].float().clamp(0, 1).permute(1, 2, 0).numpy() * 255).astype(np.uint8))
         rows[2].append(pal[track[0].numpy() % len(pal)])
-        gt = video.mask[t].astype(np.int64) * 7
-        gt = np.where(video.robot_mask[t] & (video.mask[t] == 0), 4095, gt)
-        rows[3].append(pal[gt % len(pal)])
+        rows[3].append(_ground_truth(video, t, pal))
     img = np.concatenate([np.concatenate(r, 1) for r in rows], 0)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -66,11 +70,7 @@ def readout_figure(model: Apex, video: Video, path: Path | str, frames: int = 10
     pal = _palette()
     T = min(frames, len(labelled[0]))
     rows = [[video.rgb[t] for t in range(T)]] + [[pal[lab[t] % len(pal)] for t in range(T)] for lab in labelled]
-    gts = []
-    for t in range(T):
-        gt = video.mask[t].astype(np.int64) * 7
-        gts.append(pal[np.where(video.robot_mask[t] & (video.mask[t] == 0), 4095, gt) % len(pal)])
-    rows.append(gts)
+    rows.append([_ground_truth(video, t, pal) for t in range(T)])
     img = np.concatenate([np.concatenate(r, 1) for r in rows], 0)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

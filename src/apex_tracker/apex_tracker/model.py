@@ -437,9 +437,8 @@ class Apex(nn.Module):
 
         # --- decode propagated objects; scope for discovery -----------------------------------
         rgb_p, alpha_p = self.decoder(z_what_p)  # (B*P, 3, g, g), (B*P, 1, g, g)
-        # placed channels: rgb (3), alpha + c (1, zero outside => alpha = -c outside), softplus(alpha) (1)
         # placed channels: alpha + c (zero outside => alpha = -c outside), softplus(alpha) (zero outside),
-        # and rgb (only when the likelihood is needed)
+        # and rgb (only when the likelihood or the posterior readout needs it)
         posterior = cfg.readout != "masks"
         with_rgb = need_loss or posterior  # the posterior readout needs the object colours
         nc = 5 if with_rgb else 2
