@@ -99,3 +99,28 @@ def test_run_probe_nodes_with_remapped_names(tmp_path: Path) -> None:
     assert talker.returncode == 0 and listener.returncode == 0, outs
     assert "[x]" in outs[0]  # the node name came from -r __node:=x
     assert "Traceback" not in outs[0] + outs[1]
+
+
+def test_shutdown_race_is_a_normal_end_only_after_shutdown_or_sigint() -> None:
+    """`workcell.ros.runner.shutdown_race`: a RuntimeError from rclpy's spin is a normal end once the context is
+    shut down (the RCLError "context is not valid" race seen in `workcell record`) or SIGINT has arrived; with the
+    context alive it stays an error, and other exceptions always do."""
+    import threading
+
+    import rclpy
+
+    from workcell.ros.runner import shutdown_race
+
+    if rclpy.ok():
+        pytest.skip("the default rclpy context is in use in this process")
+    assert shutdown_race(RuntimeError("failed to initialize wait set: the given context is not valid"))
+    assert not shutdown_race(ValueError("x"))
+    rclpy.init()
+    try:
+        assert not shutdown_race(RuntimeError("Unable to convert call argument '0' to Python object"))
+        sigint = threading.Event()
+        sigint.set()
+        assert shutdown_race(RuntimeError("x"), sigint)
+    finally:
+        rclpy.try_shutdown()
+    assert shutdown_race(RuntimeError("x"))

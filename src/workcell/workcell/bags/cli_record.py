@@ -55,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     from workcell.bags.recorder_node import RecorderNode
+    from workcell.ros.runner import shutdown_race
 
     rclpy.init()
     node = None
@@ -72,6 +73,11 @@ def run(args: argparse.Namespace) -> int:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException, _DurationReached):
         pass
+    except RuntimeError as exc:
+        # seen once in a fresh-clone make test: RCLError "the given context is not valid" from spin() after the
+        # SIGINT handler had shut the context down (and the bag was closed, "dropped 0"): exit code 1 before
+        if not shutdown_race(exc):
+            raise
     finally:
         if node is not None:
             node.destroy_node()

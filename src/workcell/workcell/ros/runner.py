@@ -42,11 +42,8 @@ def spin_node(make_node: Callable[[], object], argv: list[str] | None = None, ex
             executor.spin()  # type: ignore[attr-defined]
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
-    except RuntimeError:
-        # rclpy race on Ctrl-C: when the signal lands while the executor converts a taken message,
-        # pybind11 turns it into "Unable to convert call argument '0' to Python object". With the
-        # context already shut down this is a normal end; otherwise it is a real error.
-        if rclpy.ok() and not interrupted.is_set():
+    except RuntimeError as exc:
+        if not shutdown_race(exc, interrupted):
             raise
         code = 0
     except WorkcellError as exc:
@@ -63,6 +60,17 @@ def spin_node(make_node: Callable[[], object], argv: list[str] | None = None, ex
             except Exception:  # noqa: BLE001 - best effort during shutdown
                 pass
     return code
+
+
+def shutdown_race(exc: BaseException, interrupted: threading.Event | None = None) -> bool:
+    """True when ``exc``, raised by rclpy while spinning, is the shutdown race of a Ctrl-C / SIGTERM, a normal end:
+    a RuntimeError once the context is shut down (or SIGINT has arrived). Two forms are known: when the signal lands
+    while the executor converts a taken message, pybind11 raises "Unable to convert call argument '0' to Python
+    object"; when rclpy's handler shuts the context down while spin() builds its next wait set, RCLError (a
+    RuntimeError) "failed to initialize wait set: the given context is not valid". Otherwise it is a real error."""
+    import rclpy
+
+    return isinstance(exc, RuntimeError) and (not rclpy.ok() or (interrupted is not None and interrupted.is_set()))
 
 
 def _watch_sigint() -> threading.Event:

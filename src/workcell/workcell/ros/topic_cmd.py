@@ -159,6 +159,8 @@ def run(args: argparse.Namespace) -> int:
 def _stream(rclpy, node, args: argparse.Namespace, type_name: str) -> int:  # noqa: ANN001
     from rclpy.executors import ExternalShutdownException
 
+    from workcell.ros.runner import shutdown_race
+
     cls = message_class(type_name)
     qos = _subscription_qos(node, args.topic)
     times: list[float] = []
@@ -193,6 +195,9 @@ def _stream(rclpy, node, args: argparse.Namespace, type_name: str) -> int:  # no
                     print("no new messages", flush=True)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError as exc:
+        if not shutdown_race(exc):
+            raise
     if args.verb == "echo" and args.once and not state["printed"]:
         return 1
     return 0
