@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     from apex_tracker.checkpoint import load_model, set_inference_options
     from apex_tracker.data import VideoFolder
     from apex_tracker.evaluate import _native_gt, score_videos
-    from apex_tracker.pipeline import repo_relative as shown
+    from workcell.paths import repo_relative as shown
 
     torch.set_num_threads(1)
     if args.rule == "session6":

@@ -13,8 +13,9 @@ from apex_tracker.checkpoint import load_model, save_model
 from apex_tracker.config import ABLATIONS, PRESETS, get_preset
 from apex_tracker.data import sample_clips, synthetic_video
 from apex_tracker.model import Apex, context_term, crop, labels_from_output, place
-from apex_tracker.pipeline import DEFAULT_CHECKPOINT, REPO_ROOT, ApexPipeline, repo_relative
+from apex_tracker.pipeline import DEFAULT_CHECKPOINT, REPO_ROOT, ApexPipeline
 from workcell.errors import CheckpointError, ConfigError, InputError
+from workcell.paths import repo_relative
 from workcell.records import CameraModel, RGBDFrame
 
 

@@ -25,7 +25,8 @@ from apex_tracker.checkpoint import INFERENCE_FIELDS, load_model, set_inference_
 from apex_tracker.config import PRESETS
 from apex_tracker.data import synthetic_video
 from apex_tracker.model import Apex
-from apex_tracker.pipeline import DEFAULT_CHECKPOINT, REPO_ROOT, ApexPipeline, repo_relative
+from apex_tracker.pipeline import DEFAULT_CHECKPOINT, REPO_ROOT, ApexPipeline
+from workcell.paths import repo_relative
 from workcell.records import CameraModel, RGBDFrame
 
 BAR_FPS = 20.0

@@ -19,7 +19,7 @@ import torch.nn.functional as Fn
 from apex_tracker.checkpoint import load_model
 from apex_tracker.model import Apex, ApexState, box_to_pixels, labels_from_output
 from workcell.errors import InputError
-from workcell.paths import REPO_ROOT, repo_relative  # noqa: F401 - repo_relative re-exported for the apex tools
+from workcell.paths import REPO_ROOT
 from workcell.records import ObjectEstimate, RGBDFrame, SceneEstimate
 
 DEFAULT_CHECKPOINT = REPO_ROOT / "models" / "apex_cpu" / "model.pt"
