@@ -5,6 +5,8 @@
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session6 --checkpoints RUN_A/best.pt,RUN_B/best.pt \
         --out benchmarks/results/apex_val_select_session6
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session8 --out benchmarks/results/apex_val_readout_session8
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session9 --checkpoints RUN_A/best.pt,RUN_B/best.pt \
+        --out benchmarks/results/apex_val_select_session9
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -28,6 +30,13 @@ SGMM posterior responsibilities at the shipped threshold 0.7 (`posterior`) and a
 `--rule session8b` (fixed after that and before these rows were scored): `posterior` against `posterior_filter`
 (the object filtering also counts pixels by the posterior) at 0.7 and 0.5, by the same rule; the test split is
 run once, with the setting chosen here.
+
+Session 9 (`--rule session9`, fixed before any session-9 checkpoint was trained or scored): new stage-2 fine-tunes
+from the session-3 stage-1 weights with smaller boxes (`max_scale`) and more carried slots (`max_objects`) against
+the shipped model as it is (`shipped:as_is`: posterior readout, threshold 0.7). Each new checkpoint is scored with
+the posterior readout at 0.7 (`posterior_pres0.7`) and at 0.5 (`posterior_pres0.5`). The choice is the session-6
+rule's: the highest score among the rows with arm rate >= 0.8 and at most 1 ID switch per video; a new checkpoint
+replaces the shipped one only if chosen, and the test split is then run once with it.
 """
 
 from __future__ import annotations
@@ -47,12 +56,14 @@ SETTINGS: dict[str, dict[str, float | str]] = {
     "as_is": {},  # the checkpoint's own inference options
     "posterior": {"readout": "posterior"},  # labels from the SGMM posterior, the checkpoint's other options
     "posterior_pres0.5": {"readout": "posterior", "pres_threshold": 0.5},
+    "posterior_pres0.7": {"readout": "posterior", "pres_threshold": 0.7},
     "posterior_filter": {"readout": "posterior_filter"},  # + the object filter counts pixels by the posterior
     "posterior_filter_pres0.5": {"readout": "posterior_filter", "pres_threshold": 0.5},
 }
 SESSION8 = ("as_is", "posterior", "posterior_pres0.5")  # settings of the shipped model under --rule session8
 SESSION8B = ("posterior", "posterior_filter", "posterior_filter_pres0.5")  # --rule session8b
 SESSION6 = ("train", "pres0.7")  # settings of each new checkpoint under --rule session6
+SESSION9 = ("posterior_pres0.7", "posterior_pres0.5")  # settings of each new checkpoint under --rule session9
 COLS = [("ari_fg", "ARI-FG"), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
         ("mot_false_positives", "FP %"), ("robot_segmented_rate", "arm rate")]
@@ -87,10 +98,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", default="val", help="val (default); choosing settings on test is not clean practice")
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
-    p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b"), default="session5",
-                   help="session5: settings of one --checkpoint; session6: --checkpoints against the shipped model; "
+    p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9"), default="session5",
+                   help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
                         "session8 / session8b: the label readout of one --checkpoint")
-    p.add_argument("--checkpoints", default="", help="--rule session6: comma-separated new checkpoints (run dir names label them)")
+    p.add_argument("--checkpoints", default="", help="--rule session6 / session9: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
     import torch
@@ -102,17 +113,17 @@ def main(argv: list[str] | None = None) -> int:
     from workcell.paths import repo_relative as shown
 
     torch.set_num_threads(1)
-    if args.rule == "session6":
+    if args.rule in ("session6", "session9"):
         cks = [c.strip() for c in args.checkpoints.split(",") if c.strip()]
         if not cks:
-            print("error: --rule session6 needs --checkpoints", file=sys.stderr)
+            print(f"error: --rule {args.rule} needs --checkpoints", file=sys.stderr)
             return 2
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
-        jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in SESSION6]
+        jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in (SESSION6 if args.rule == "session6" else SESSION9)]
     elif args.rule in ("session8", "session8b"):
         jobs = [(n, args.checkpoint, n) for n in (SESSION8 if args.rule == "session8" else SESSION8B)]
     else:
-        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8, *SESSION8B)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
+        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8, *SESSION8B, *SESSION9)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
         unknown = [n for n in names if n not in SETTINGS]
         if unknown:
             print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)
