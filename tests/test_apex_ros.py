@@ -116,6 +116,7 @@ def test_node_tracks_a_pushed_object_over_dds() -> None:
                     labels.append(int(Counter(on_obj.tolist()).most_common(1)[0][0]))
             # the pushed object keeps one non-zero track id over the episode
             track, n = Counter(labels).most_common(1)[0]
+            print(f"the pushed object's majority label per frame: {labels}")
             tracked = track != 0 and n >= 0.7 * len(labels)
 
             # a time jump backwards resets the tracks; a bad image is rejected and the node keeps running
@@ -136,10 +137,6 @@ def test_node_tracks_a_pushed_object_over_dds() -> None:
             ex.shutdown()
             node.destroy_node()
             rclpy.shutdown(context=context)
-    if not tracked:
-        # the node's mechanics above all passed; the shipped cpu checkpoint itself does not keep the pushed
-        # object as one track here (session 8: it segments the object in every frame of this episode, but its
-        # track id changes, 1.17 ID switches per held-out video: docs/apex.md). Declared, not hidden: XFAIL until
-        # it does.
-        why = "is not segmented (background) in most frames" if track == 0 else "does not keep one track id"
-        pytest.xfail(f"with the shipped APEX checkpoint the pushed object {why}: labels {labels}")
+    # the pushed object keeps one non-zero track id over the episode (until session 8 an XFAIL: the shipped
+    # checkpoints segmented it as background, then under three ids; the session-9 one keeps one id in 11 of 12 frames)
+    assert tracked, f"the pushed object does not keep one non-zero track id: labels {labels}"

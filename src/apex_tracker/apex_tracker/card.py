@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         f"(best validation score = mean of ARI-FG, MSC-FG, ARI)",
         f"- batch {cfg.batch_size} x {cfg.seq_len}-frame clips, Adam lr {cfg.lr}, bf16 autocast: {cfg.bf16}, torch threads: {cfg.threads}",
         f"- wall time: {float(last['elapsed']) / 60:.0f} min of training on the shared 2-core CPU VM (one core's worth, "
-        "nice 5, jemalloc)",
+        "jemalloc)",
         "- inference options (object filtering, label readout): " + ", ".join(
             f"{k} {getattr(cfg, k)}" + ("" if getattr(cfg, k) == trained[k] else f" (trained with {trained[k]})") for k in INFERENCE_FIELDS),
         "",
