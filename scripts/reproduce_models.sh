@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Reproduce the shipped checkpoints on this 2-core CPU machine (no GPU).
 #
-#   scripts/reproduce_models.sh apex        # models/apex_cpu: 60 min + about 55 min of training (one core)
+#   scripts/reproduce_models.sh apex        # models/apex_cpu: 60 min + 55-61 min of training (one core)
 #   scripts/reproduce_models.sh dreamup3d   # models/dreamup3d_cpu: 75 min + 40 min of training (one core)
 #   scripts/reproduce_models.sh --help
 #
@@ -12,7 +12,7 @@
 # APEX stops at the shipped runs' iteration counts instead (--stop-at 4890: where session 3's
 # --max-minutes stopped stage 1; 3871: stage 2's count since session 4), so with one thread it repeats
 # the shipped weights bit for bit and then says so; a slower machine takes longer than the shipped
-# 60 + 55 min.
+# 60 + 55-61 min.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 usage() { sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; }

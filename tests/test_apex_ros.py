@@ -114,7 +114,6 @@ def test_node_tracks_a_pushed_object_over_dds() -> None:
                 on_obj = mask[gt_masks[i] == pushed]
                 if on_obj.size > 20:
                     labels.append(int(Counter(on_obj.tolist()).most_common(1)[0][0]))
-            # the pushed object keeps one non-zero track id over the episode
             track, n = Counter(labels).most_common(1)[0]
             print(f"the pushed object's majority label per frame: {labels}")
             tracked = track != 0 and n >= 0.7 * len(labels)
