@@ -7,6 +7,7 @@
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session8 --out benchmarks/results/apex_val_readout_session8
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session9 --checkpoints RUN_A/best.pt,RUN_B/best.pt \
         --out benchmarks/results/apex_val_select_session9
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session10 --out benchmarks/results/apex_val_readout_session10
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -37,6 +38,14 @@ the shipped model as it is (`shipped:as_is`: posterior readout, threshold 0.7). 
 the posterior readout at 0.7 (`posterior_pres0.7`) and at 0.5 (`posterior_pres0.5`). The choice is the session-6
 rule's: the highest score among the rows with arm rate >= 0.8 and at most 1 ID switch per video; a new checkpoint
 replaces the shipped one only if chosen, and the test split is then run once with it.
+
+Session 10 (`--rule session10`, fixed before the 40 val videos were scored with it; the first 20 of them had been
+looked at while writing it): the resolution the labels are read at (`ApexConfig.readout_size`). The candidates are
+the shipped model as it is (`as_is`: posterior readout at the model's 64x64, threshold 0.7) and the same weights
+with the posterior read at 128x128, the pushing data's native size (`readout128`). `readout128` is chosen only
+with a margin: a score at least 0.01 above `as_is`, MOTA at most 5 points below, arm rate >= 0.8 and at most 1 ID
+switch per video; else `as_is` stays; and, when chosen, it must still meet the frame-rate bar (>= 20 fps,
+`workcell bench apex`), measured after. The test split is run once, with the setting chosen here.
 """
 
 from __future__ import annotations
@@ -59,12 +68,15 @@ SETTINGS: dict[str, dict[str, float | str]] = {
     "posterior_pres0.7": {"readout": "posterior", "pres_threshold": 0.7},
     "posterior_filter": {"readout": "posterior_filter"},  # + the object filter counts pixels by the posterior
     "posterior_filter_pres0.5": {"readout": "posterior_filter", "pres_threshold": 0.5},
+    "readout128": {"readout_size": 128},  # the posterior read at 128x128 (session 10), the checkpoint's other options
 }
 SESSION8 = ("as_is", "posterior", "posterior_pres0.5")  # settings of the shipped model under --rule session8
 SESSION8B = ("posterior", "posterior_filter", "posterior_filter_pres0.5")  # --rule session8b
 SESSION6 = ("train", "pres0.7")  # settings of each new checkpoint under --rule session6
 SESSION9 = ("posterior_pres0.7", "posterior_pres0.5")  # settings of each new checkpoint under --rule session9
-COLS = [("ari_fg", "ARI-FG"), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
+SESSION10 = ("as_is", "readout128")  # settings of the shipped model under --rule session10
+MARGIN, MOTA_DROP = 0.01, 5.0  # --rule session10
+COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
         ("mot_false_positives", "FP %"), ("robot_segmented_rate", "arm rate")]
 DROP, ARM = 0.025, 0.8
@@ -91,6 +103,14 @@ def choose_session6(rows: dict[str, dict]) -> str | None:
     return max(ok, key=lambda n: score(rows[n])) if ok else None
 
 
+def choose_session10(rows: dict[str, dict]) -> str:
+    """The session-10 rule (module docstring): ``readout128`` only with a margin over ``as_is``."""
+    base, new = rows["as_is"], rows["readout128"]
+    ok = (score(new) >= score(base) + MARGIN and new["mot_mota"] >= base["mot_mota"] - MOTA_DROP
+          and new["robot_segmented_rate"] >= ARM and new["mot_id_switches_per_video"] <= 1.0)
+    return "readout128" if ok else "as_is"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", default=str(REPO / "models" / "apex_cpu" / "model.pt"))
@@ -98,9 +118,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", default="val", help="val (default); choosing settings on test is not clean practice")
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
-    p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9"), default="session5",
+    p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10"), default="session5",
                    help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
-                        "session8 / session8b: the label readout of one --checkpoint")
+                        "session8 / session8b: the label readout of one --checkpoint; session10: its resolution")
     p.add_argument("--checkpoints", default="", help="--rule session6 / session9: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
@@ -120,10 +140,10 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
         jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in (SESSION6 if args.rule == "session6" else SESSION9)]
-    elif args.rule in ("session8", "session8b"):
-        jobs = [(n, args.checkpoint, n) for n in (SESSION8 if args.rule == "session8" else SESSION8B)]
+    elif args.rule in ("session8", "session8b", "session10"):
+        jobs = [(n, args.checkpoint, n) for n in {"session8": SESSION8, "session8b": SESSION8B, "session10": SESSION10}[args.rule]]
     else:
-        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8, *SESSION8B, *SESSION9)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
+        names = [n for n in SETTINGS if n not in ("as_is", "readout128", *SESSION8, *SESSION8B, *SESSION9)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
         unknown = [n for n in names if n not in SETTINGS]
         if unknown:
             print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)
@@ -136,11 +156,11 @@ def main(argv: list[str] | None = None) -> int:
         folder = VideoFolder(Path(args.data) / args.split, model.cfg.image_size, limit=args.limit)
         vids = [v.name for v in folder.videos]
         opts = {"checkpoint": shown(ck), "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass,
-                "readout": model.cfg.readout}
+                "readout": model.cfg.readout, "readout_size": model.cfg.readout_size}
         rows[row] = {"options": opts if args.rule != "session5" else SETTINGS[n],
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])
-    chosen = choose_session6(rows) if args.rule != "session5" else choose(rows)
+    chosen = {"session5": choose, "session10": choose_session10}.get(args.rule, choose_session6)(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -150,7 +170,10 @@ def main(argv: list[str] | None = None) -> int:
     for n, r in rows.items():
         lines.append(f"| {n}{' (chosen)' if n == chosen else ''} | `{json.dumps(r['options'])}` | {r['score']:.3f} | "
                      + " | ".join(f"{r[k]:.3f}" for k, _ in COLS) + " |")
-    if args.rule != "session5":
+    if args.rule == "session10":
+        lines += ["", f"Rule (session10): `readout128` if its score is at least {MARGIN} above `as_is`'s, its MOTA at most "
+                  f"{MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, else `as_is` -> **{chosen}**."]
+    elif args.rule != "session5":
         lines += ["", f"Rule ({args.rule}): the highest score (mean of ARI-FG, MSC-FG, ARI) among the rows with arm rate >= {ARM} "
                   f"and at most 1 ID switch per video -> **{chosen}**."]
     else:

@@ -281,6 +281,44 @@ def test_posterior_readout_is_the_sgmm_posterior():
         dataclasses.replace(get_preset("test"), ablation="gaussian", readout="posterior").validate()
 
 
+def test_labels_at_a_higher_resolution():
+    """readout_size: the posterior read on a sharper frame. At the model's own size it gives the posterior
+    readout's labels exactly; at twice the size the labels are (B, 2S, 2S), absent candidates get no pixel, and
+    the pipeline's mask keeps the input's size. A readout_size below the model's or with the mask readout is refused."""
+    import dataclasses
+
+    from apex_tracker.checkpoint import set_inference_options
+    from apex_tracker.model import labels_at, read_labels
+
+    model = Apex(get_preset("test")).eval()
+    S = model.cfg.image_size
+    v, frames = _frames(S, 3)
+    x = torch.from_numpy(v.rgb).permute(0, 3, 1, 2).float()[None] / 255.0
+    assert all(o.means is None for o in model.infer(x))
+    with pytest.raises(ValueError):
+        labels_at(model.infer(x)[0], x[:, 0], model.cfg)
+    set_inference_options(model, ["readout=posterior"])
+    outs = model.infer(x)
+    for t, o in enumerate(outs):
+        assert o.means.shape == (1, o.masks.shape[1], 3, S, S)
+        same = labels_at(o, x[:, t], model.cfg)
+        assert all(torch.equal(a, b) for a, b in zip(same, labels_from_output(o)))
+        assert all(torch.equal(a, b) for a, b in zip(read_labels(o, model.cfg, x[:, t]), labels_from_output(o)))  # readout_size 0
+    set_inference_options(model, [f"readout_size={2 * S}"])
+    assert model.cfg.readout_size == 2 * S and isinstance(model.cfg.readout_size, int)
+    hi = torch.nn.functional.interpolate(x[:, 0], size=(2 * S, 2 * S), mode="bilinear", align_corners=False)
+    comp, track = read_labels(outs[0], model.cfg, hi)
+    assert comp.shape == track.shape == (1, 2 * S, 2 * S)
+    absent = (outs[0].pres[0] < 0.5).nonzero().flatten() + 1
+    assert not bool(torch.isin(comp, absent).any())
+    assert set(torch.unique(track).tolist()) - {0} <= set(outs[0].ids[0][outs[0].ids[0] > 0].tolist())
+    est = ApexPipeline(model).process(frames[0])
+    assert est.instance_mask.shape == frames[0].rgb.shape[:2]
+    for bad in ({"readout_size": S // 2, "readout": "posterior"}, {"readout_size": 2 * S, "readout": "masks"}):
+        with pytest.raises(ConfigError):
+            dataclasses.replace(get_preset("test"), **bad).validate()
+
+
 def test_train_command_runs_and_resumes(tmp_path):
     from workcell.cli.main import main
 

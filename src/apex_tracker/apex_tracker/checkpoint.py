@@ -14,8 +14,9 @@ from workcell.errors import CheckpointError, ConfigError
 
 # config fields that shape no tensor and may change at inference: object filtering (thesis sec. 4.3.3) and
 # the readout of the labels (ApexConfig.readout)
-INFERENCE_FIELDS = ("pres_threshold", "filter_min_mass", "readout")
+INFERENCE_FIELDS = ("pres_threshold", "filter_min_mass", "readout", "readout_size")
 TEXT_FIELDS = ("readout",)  # the others are numbers
+INT_FIELDS = ("readout_size",)
 
 
 def save_model(model: Apex, path: Path | str, extra: dict | None = None) -> None:
@@ -66,7 +67,7 @@ def parse_inference_options(items: list[str]) -> dict[str, float | str]:
             new[key] = val
             continue
         try:
-            new[key] = float(val)
+            new[key] = int(val) if key in INT_FIELDS else float(val)
         except ValueError as exc:
             raise ConfigError(f"--set {item!r}: {val!r} is not a number") from exc
     return new

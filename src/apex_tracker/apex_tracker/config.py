@@ -53,6 +53,11 @@ class ApexConfig:
     # (filter_min_mass, the carried slots) also counts a candidate's pixels by the posterior (r_k > 1/2) instead of
     # m_k > 1/2. Training is the same either way (docs/apex.md, session 8)
     readout: str = "masks"
+    # inference only, with a posterior readout: the side of the square image the labels are read at (the input
+    # frame area-resized to it; model.labels_at), so label borders follow the frame's edges at that resolution
+    # instead of the model's pixel grid. 0 = at image_size (sessions 8-9). The pushing data is 128x128 (docs/apex.md,
+    # session 10)
+    readout_size: int = 0
     # object filtering by mask mass (training and inference): a candidate counts as present (track id, carried
     # to the next frame) only if its mask m_k exceeds 1/2 (the majority of the mixture weight) in at least this
     # many pixels; the P carried slots are the present ones with the most such pixels. 0 = by presence alone,
@@ -137,6 +142,9 @@ class ApexConfig:
             raise ConfigError(f"unknown readout {self.readout!r}; known: {', '.join(READOUTS)}")
         if self.readout != "masks" and self.gaussian_likelihood:
             raise ConfigError(f"readout {self.readout!r} needs the SGMM likelihood (not the gaussian ablations)")
+        if self.readout_size and (self.readout_size < self.image_size or self.readout == "masks"):
+            raise ConfigError(f"readout_size must be 0 or >= image_size ({self.image_size}) with a posterior readout, "
+                              f"got {self.readout_size} with readout {self.readout!r}")
         if not 0 < self.min_scale < self.max_scale <= 1.0:
             raise ConfigError("need 0 < min_scale < max_scale <= 1")
         if self.grid < 1 or self.max_objects < 1:

@@ -1,7 +1,9 @@
 """Scoring APEX on videos with ground truth: segmentation (ARI, MSC), tracking (MOT), the robot arm.
 
 Ground truth conventions (the `pushing` dataset labels the robot as background, 0):
-- ARI-FG / MSC-FG: over the objects only (pixels with ground-truth label > 0), as the thesis.
+- ARI-FG / MSC-FG: over the objects only (pixels with ground-truth label > 0), as the thesis, per frame. On a
+  frame with one object ARI-FG is 1 when all its pixels share one label and 0 otherwise (the adjusted index of one
+  ground-truth cluster), so it is also reported apart for frames with one object and with two or more.
 - ARI / MSC (full image): the robot arm is its own ground-truth segment (label ROBOT_LABEL) beside
   the background, since APEX is meant to segment the arm (thesis fig. 4.3). The variant with the
   robot merged into the background is reported as ``ari_robot_as_bg``.
@@ -24,7 +26,7 @@ import numpy as np
 import torch
 
 from apex_tracker.data import Video
-from apex_tracker.model import Apex, labels_from_output
+from apex_tracker.model import Apex, read_labels
 
 ROBOT_LABEL = 65000
 ROBOT_MIN_PIXELS = 20
@@ -40,13 +42,15 @@ def upsample_labels(lab: np.ndarray, size: int) -> np.ndarray:
 
 
 @torch.no_grad()
-def predict_video(model: Apex, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """rgb (T, S, S, 3) uint8 at the model size -> (component labels, track-id labels), each (T, S, S)."""
+def predict_video(model: Apex, rgb: np.ndarray, rgb_full: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """rgb (T, S, S, 3) uint8 at the model size -> (component labels, track-id labels), each (T, S, S); with
+    ``rgb_full`` (T, H, W, 3), the video at its native size, and ``readout_size`` set, at readout_size instead."""
     x = torch.from_numpy(rgb).permute(0, 3, 1, 2).float()[None] / 255.0
     outs = model.infer(x)
+    full = None if rgb_full is None else torch.from_numpy(np.ascontiguousarray(rgb_full)).permute(0, 3, 1, 2).float() / 255.0
     comps, tracks = [], []
-    for o in outs:
-        c, t = labels_from_output(o)
+    for t_, o in enumerate(outs):
+        c, t = read_labels(o, model.cfg, None if full is None else full[t_ : t_ + 1])
         comps.append(c[0].numpy())
         tracks.append(t[0].numpy())
     return np.stack(comps), np.stack(tracks)
@@ -83,10 +87,11 @@ def drop_arm_segments(pred: np.ndarray, robot: np.ndarray) -> np.ndarray:
 
 
 def score_videos(
-    model: Apex, videos: Iterable[Video], gt_full: Iterable[tuple[np.ndarray, np.ndarray]] | None = None
+    model: Apex, videos: Iterable[Video], gt_full: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
 ) -> dict[str, float]:
-    """Score videos. ``videos`` at the model size; ``gt_full`` optionally yields (mask, robot_mask) at the
-    native resolution per video (then predictions are upsampled to it), else the resized GT is used."""
+    """Score videos. ``videos`` at the model size; ``gt_full`` optionally yields (mask, robot_mask, rgb) at the
+    native resolution per video (then predictions are upsampled to it, and read at ``readout_size`` from that rgb
+    when the model's config sets it), else the resized GT is used."""
     from workcell.metrics.segmentation import ari, ari_fg, msc
     from workcell.metrics.tracking import mot_scores
 
@@ -97,11 +102,12 @@ def score_videos(
     gt_iter = iter(gt_full) if gt_full is not None else None
     n_videos = 0
     for v in videos:
-        _, tracks = predict_video(model, v.rgb)
         if gt_iter is not None:
-            mask, robot = next(gt_iter)
+            mask, robot, rgb_full = next(gt_iter)
+            _, tracks = predict_video(model, v.rgb, rgb_full)
         else:
             mask, robot = v.mask, v.robot_mask
+            _, tracks = predict_video(model, v.rgb)
         tracks = upsample_labels(tracks, mask.shape[-1])
         mask = mask.astype(np.int64)
         with_robot = np.where(robot & (mask == 0), ROBOT_LABEL, mask)
@@ -113,6 +119,9 @@ def score_videos(
                 "msc": msc(with_robot[t], tracks[t]),
                 "ari_robot_as_bg": ari(mask[t], tracks[t]),
             }
+            n_obj = len(np.unique(mask[t][mask[t] > 0]))  # ARI-FG split by the objects visible (session 10)
+            r["ari_fg_one_object"] = r["ari_fg"] if n_obj == 1 else float("nan")
+            r["ari_fg_two_plus"] = r["ari_fg"] if n_obj >= 2 else float("nan")
             rows.append(r)
             if robot[t].sum() >= ROBOT_MIN_PIXELS:
                 u, s = robot_segmented(tracks[t], robot[t])
@@ -144,11 +153,12 @@ def score_videos(
 def _native_gt(split_dir, names: list[str]):  # noqa: ANN001, ANN202
     for n in names:
         with np.load(split_dir / f"{n}.npz") as z:
-            yield z["mask"], z["robot_mask"]
+            yield z["mask"], z["robot_mask"], z["rgb"]
 
 
 MD_ROWS = [
-    ("ari_fg", "ARI-FG", ">= 0.8", 0.89), ("msc_fg", "MSC-FG", ">= 0.65", 0.73), ("ari", "ARI (arm its own segment)", ">= 0.85", 0.93),
+    ("ari_fg", "ARI-FG", ">= 0.8", 0.89), ("ari_fg_one_object", "ARI-FG, frames with one object", "", None),
+    ("ari_fg_two_plus", "ARI-FG, frames with two or more objects", "", None), ("msc_fg", "MSC-FG", ">= 0.65", 0.73), ("ari", "ARI (arm its own segment)", ">= 0.85", 0.93),
     ("msc", "MSC (arm its own segment)", "", 0.80), ("ari_robot_as_bg", "ARI (arm as background)", "", None),
     ("mot_mota", "MOTA (objects)", ">= 40", 50.5), ("mot_motp", "MOTP (objects)", "", 83.2), ("mot_matches", "Match %", "", 79.7),
     ("mot_id_switches_per_video", "ID switches per video", "<= 1", None), ("mot_false_positives", "FP %", "", 29.2),

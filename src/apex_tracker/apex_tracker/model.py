@@ -280,6 +280,9 @@ class FrameOutput:
     # computed at inference when ``cfg.readout`` is "posterior" or "posterior_filter" (then the labels are their
     # argmax), else None
     resp: Tensor | None = None
+    # (B, 1+K1, 3, H, W) the components' colour means mu_k (background first), kept at inference with a posterior
+    # readout so that the labels can be read at a higher resolution (``labels_at``), else None
+    means: Tensor | None = None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -494,15 +497,16 @@ class Apex(nn.Module):
         if not need_loss:
             zero = x.new_zeros(B)
             masks = torch.cat([m_bg[:, None], masks_fg], 1)
-            resp = None
+            resp = means = None
             if posterior:
                 mu_bg = self.background.decode(self.background.encode(x, m_bg[:, None])[0])
-                joint = self._joint_loglik(x, masks, torch.cat([mu_bg[:, None], canv[:, :, 2:5]], 1))
-                resp = _responsibilities(joint, z_pres)
+                means = torch.cat([mu_bg[:, None], canv[:, :, 2:5]], 1)
+                resp = _responsibilities(self._joint_loglik(x, masks, means), z_pres)
             loglik = zero
             recon = torch.zeros_like(x)
             kl = entropy = zero
         else:
+            means = None
             masks, recon, loglik, kl, entropy, resp = self._loss_terms(
                 x, m_bg, masks_fg, m_fg, canv, z_pres_p, z_pres_d, q_keep, q_d, pres_prev, kl_prop_cont, kl_disc_cont
             )
@@ -525,6 +529,7 @@ class Apex(nn.Module):
             kl=kl,
             entropy=entropy,
             resp=resp,
+            means=means,
         )
         return out, new_state
 
@@ -574,11 +579,7 @@ class Apex(nn.Module):
     def _joint_loglik(self, x: Tensor, masks: Tensor, means: Tensor) -> Tensor:
         """SGMM terms log m_k + log N(x; mu_k, sigma_k) (eq. 4.1; sigma_bg for component 0, sigma_fg for the rest).
         x (B, 3, H, W), masks (B, 1+K1, H, W), means (B, 1+K1, 3, H, W) -> (B, 1+K1, H, W), fp32."""
-        cfg = self.cfg
-        sig = torch.full((masks.shape[1],), cfg.sigma_fg, device=x.device)
-        sig[0] = cfg.sigma_bg
-        comp = _log_normal(x[:, None].float(), means.float(), sig[None, :, None, None, None]).sum(2)
-        return torch.log(masks.float().clamp_min(1e-10)) + comp
+        return sgmm_joint(x, masks, means, self.cfg)
 
     def _next_state(
         self, x, state, lstm, q_p, q_d, box_p, box_d, z_what_p, z_what_d, z_pres, h_where, h_what, h_pres, h_what_d, owned
@@ -706,6 +707,15 @@ def _log_normal(x: Tensor, mu: Tensor, sigma: float | Tensor) -> Tensor:
     return -0.5 * ((x - mu) / sigma_t).pow(2) - torch.log(sigma_t) - 0.5 * math.log(2 * math.pi)
 
 
+def sgmm_joint(x: Tensor, masks: Tensor, means: Tensor, cfg: ApexConfig) -> Tensor:
+    """SGMM terms log m_k + log N(x; mu_k, sigma_k), sigma_bg for component 0 and sigma_fg for the rest:
+    x (B, 3, H, W), masks (B, 1+K1, H, W), means (B, 1+K1, 3, H, W) -> (B, 1+K1, H, W), fp32."""
+    sig = torch.full((masks.shape[1],), cfg.sigma_fg, device=x.device)
+    sig[0] = cfg.sigma_bg
+    comp = _log_normal(x[:, None].float(), means.float(), sig[None, :, None, None, None]).sum(2)
+    return torch.log(masks.float().clamp_min(1e-10)) + comp
+
+
 def _responsibilities(joint: Tensor, z_pres: Tensor) -> Tensor:
     """SGMM posterior over the background and the present candidates (z_pres > 0.5; an absent one's tiny
     mixing weight gets no share): joint (B, 1+K1, H, W) log m_k N(x; mu_k, sigma_k), z_pres (B, K1) -> (B, 1+K1, H, W)."""
@@ -713,14 +723,45 @@ def _responsibilities(joint: Tensor, z_pres: Tensor) -> Tensor:
     return torch.softmax(joint.masked_fill(~keep[..., None, None], float("-inf")), dim=1)
 
 
-def labels_from_output(out: FrameOutput) -> tuple[Tensor, Tensor]:
-    """Argmax labels: of the posterior responsibilities when the frame has them (``ApexConfig.readout`` not
-    "masks"), else of the mixing weights m_k. Returns (B, H, W) long component index (0 = background,
-    k = candidate k-1) and (B, H, W) long track-id image (0 = background). Absent candidates get no pixel."""
-    m = (out.resp if out.resp is not None else out.masks).clone()
+def labels_from_output(out: FrameOutput, weights: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    """Argmax labels: of ``weights`` (B, 1+K1, H', W') when given (``labels_at``), else of the posterior
+    responsibilities when the frame has them (``ApexConfig.readout`` not "masks"), else of the mixing weights m_k.
+    Returns (B, H, W) long component index (0 = background, k = candidate k-1) and (B, H, W) long track-id image
+    (0 = background). Absent candidates get no pixel."""
+    if weights is None:
+        weights = out.resp if out.resp is not None else out.masks
+    m = weights.clone()
     absent = out.pres < 0.5  # (B, K1)
     m[:, 1:][absent] = -1.0
     comp = m.argmax(1)
     ids = torch.cat([torch.zeros_like(out.ids[:, :1]), out.ids.clamp_min(0)], 1)  # (B, 1+K1)
     track = torch.gather(ids, 1, comp.flatten(1)).view_as(comp)
     return comp, track
+
+
+def labels_at(out: FrameOutput, x_hi: Tensor, cfg: ApexConfig) -> tuple[Tensor, Tensor]:
+    """Labels read from the SGMM posterior at the resolution of ``x_hi`` (B, 3, H', W') in [0, 1], the frame at
+    a higher resolution than the model's (``ApexConfig.readout_size``): the mixing weights m_k and the colour means
+    mu_k are upsampled bilinearly (the weights still sum to one), and r_k = m_k N(x'; mu_k, sigma_k) / sum_j ... is
+    evaluated on the sharper frame x', so label borders follow the frame's colour edges instead of the model's
+    64x64 pixel grid. Needs a frame from a posterior readout (``out.means``). Returns (B, H', W') component
+    indices and track ids as ``labels_from_output``."""
+    if out.means is None:
+        raise ValueError("labels_at needs a frame output with the component means (a posterior readout at inference)")
+    B, K, _, h, w = out.means.shape
+    size = tuple(x_hi.shape[-2:])
+    m = Fn.interpolate(out.masks.float(), size=size, mode="bilinear", align_corners=False)
+    mu = Fn.interpolate(out.means.float().reshape(B, K * 3, h, w), size=size, mode="bilinear", align_corners=False)
+    return labels_from_output(out, _responsibilities(sgmm_joint(x_hi, m, mu.view(B, K, 3, *size), cfg), out.pres))
+
+
+def read_labels(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    """The published labels of one frame: at ``cfg.readout_size`` (``labels_at`` on ``frame``, the colour frame
+    (B, 3, H', W') in [0, 1] at any resolution, area-resized to readout_size) when that is set and the frame is
+    given, else at the model's resolution (``labels_from_output``)."""
+    if not cfg.readout_size or frame is None:
+        return labels_from_output(out)
+    S = cfg.readout_size
+    if tuple(frame.shape[-2:]) != (S, S):
+        frame = Fn.interpolate(frame.float(), size=(S, S), mode="area")
+    return labels_at(out, frame, cfg)

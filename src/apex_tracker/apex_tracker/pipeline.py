@@ -2,7 +2,8 @@
 
 ``make_apex(checkpoint=...)`` is registered as pipeline "apex" in workcell.pipelines. The colour
 image is resized to the model's resolution (area averaging), APEX runs one recurrent step, and the
-argmax instance mask is resized back (nearest) to the input size. Labels in the mask are track ids
+argmax instance mask (at the model's resolution, or at ``readout_size`` when the checkpoint sets it)
+is resized back (nearest) to the input size. Labels in the mask are track ids
 (stable over time, until ``reset()``); the robot arm, when APEX segments it, appears as one or more
 tracks like any object (APEX does not know which component is the arm).
 """
@@ -17,7 +18,7 @@ import torch
 import torch.nn.functional as Fn
 
 from apex_tracker.checkpoint import load_model
-from apex_tracker.model import Apex, ApexState, box_to_pixels, labels_from_output
+from apex_tracker.model import Apex, ApexState, box_to_pixels, read_labels
 from workcell.errors import InputError
 from workcell.paths import REPO_ROOT
 from workcell.records import ObjectEstimate, RGBDFrame, SceneEstimate
@@ -44,31 +45,31 @@ class ApexPipeline:
         self.state = None
         self.frames_since_reset = 0
 
-    def _to_tensor(self, rgb: np.ndarray) -> torch.Tensor:
+    def _to_tensor(self, rgb: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """(H, W, 3) uint8 -> (the model's input (1, 3, S, S), the frame at its own size (1, 3, H, W)), in [0, 1]."""
         if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3:
             raise InputError(f"APEX needs an (H, W, 3) colour image, got {getattr(rgb, 'shape', type(rgb))}")
         if rgb.dtype != np.uint8:
             raise InputError(f"APEX needs a uint8 colour image, got {rgb.dtype}")
         if min(rgb.shape[:2]) < 8:
             raise InputError(f"colour image {rgb.shape[1]}x{rgb.shape[0]} is too small")
-        x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float() / 255.0
+        full = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float() / 255.0
         S = self.cfg.image_size
-        if x.shape[-2:] != (S, S):
-            x = Fn.interpolate(x, size=(S, S), mode="area")
-        return x
+        x = Fn.interpolate(full, size=(S, S), mode="area") if full.shape[-2:] != (S, S) else full
+        return x, full
 
     @torch.no_grad()
     def process(self, frame: RGBDFrame) -> SceneEstimate:
         t0 = time.perf_counter()
         H, W = frame.rgb.shape[:2] if isinstance(frame.rgb, np.ndarray) and frame.rgb.ndim == 3 else (0, 0)
-        x = self._to_tensor(frame.rgb)
+        x, full = self._to_tensor(frame.rgb)
         if self.state is None:
             self.state = self.model.init_state(1)
         t1 = time.perf_counter()
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.cfg.bf16):
             out, self.state = self.model.step(x, self.state, sample=False, need_loss=False)
         t2 = time.perf_counter()
-        _, track = labels_from_output(out)  # (1, S, S)
+        _, track = read_labels(out, self.cfg, full)  # (1, S, S), S the model's size or readout_size
         lab = track[0].numpy()
         S = lab.shape[0]
         ys = (np.arange(H) * S // H).astype(int)
