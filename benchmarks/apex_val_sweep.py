@@ -8,6 +8,7 @@
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session9 --checkpoints RUN_A/best.pt,RUN_B/best.pt \
         --out benchmarks/results/apex_val_select_session9
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session10 --out benchmarks/results/apex_val_readout_session10
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session10b --out benchmarks/results/apex_val_readout_session10b
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -46,6 +47,13 @@ with the posterior read at 128x128, the pushing data's native size (`readout128`
 with a margin: a score at least 0.01 above `as_is`, MOTA at most 5 points below, arm rate >= 0.8 and at most 1 ID
 switch per video; else `as_is` stays; and, when chosen, it must still meet the frame-rate bar (>= 20 fps,
 `workcell bench apex`), measured after. The test split is run once, with the setting chosen here.
+It chose `readout128` (shipped since then). `--rule session10b` (fixed before it was scored on any val video): the
+128x128 read drew thin label lines along sharp background edges (the wall-table border), where the upsampled
+background mean is blurred (docs/figures/apex_readout_resolution_val.png). `readout_local` lets the 128x128 read
+choose at each pixel only among the labels the 64x64 read gives within one model pixel. Candidates: the shipped
+model as it is (`as_is`) and `readout128_local`; since the change is for the published masks' sake, it is chosen
+unless it is worse: score at least `as_is`'s - 0.005, MOTA at most 5 below, arm rate >= 0.8, at most 1 ID switch
+per video. The test split is run once, with the setting chosen here.
 """
 
 from __future__ import annotations
@@ -69,13 +77,15 @@ SETTINGS: dict[str, dict[str, float | str]] = {
     "posterior_filter": {"readout": "posterior_filter"},  # + the object filter counts pixels by the posterior
     "posterior_filter_pres0.5": {"readout": "posterior_filter", "pres_threshold": 0.5},
     "readout128": {"readout_size": 128},  # the posterior read at 128x128 (session 10), the checkpoint's other options
+    "readout128_local": {"readout_size": 128, "readout_local": "true"},  # ... among the nearby 64x64 labels (10b)
 }
 SESSION8 = ("as_is", "posterior", "posterior_pres0.5")  # settings of the shipped model under --rule session8
 SESSION8B = ("posterior", "posterior_filter", "posterior_filter_pres0.5")  # --rule session8b
 SESSION6 = ("train", "pres0.7")  # settings of each new checkpoint under --rule session6
 SESSION9 = ("posterior_pres0.7", "posterior_pres0.5")  # settings of each new checkpoint under --rule session9
 SESSION10 = ("as_is", "readout128")  # settings of the shipped model under --rule session10
-MARGIN, MOTA_DROP = 0.01, 5.0  # --rule session10
+SESSION10B = ("as_is", "readout128_local")  # --rule session10b
+MARGIN, MOTA_DROP, WORSE = 0.01, 5.0, 0.005  # --rule session10 / session10b
 COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
         ("mot_false_positives", "FP %"), ("robot_segmented_rate", "arm rate")]
@@ -111,6 +121,14 @@ def choose_session10(rows: dict[str, dict]) -> str:
     return "readout128" if ok else "as_is"
 
 
+def choose_session10b(rows: dict[str, dict]) -> str:
+    """The session-10b rule (module docstring): ``readout128_local`` unless it is worse than ``as_is``."""
+    base, new = rows["as_is"], rows["readout128_local"]
+    ok = (score(new) >= score(base) - WORSE and new["mot_mota"] >= base["mot_mota"] - MOTA_DROP
+          and new["robot_segmented_rate"] >= ARM and new["mot_id_switches_per_video"] <= 1.0)
+    return "readout128_local" if ok else "as_is"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", default=str(REPO / "models" / "apex_cpu" / "model.pt"))
@@ -118,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", default="val", help="val (default); choosing settings on test is not clean practice")
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
-    p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10"), default="session5",
+    p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b"), default="session5",
                    help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
                         "session8 / session8b: the label readout of one --checkpoint; session10: its resolution")
     p.add_argument("--checkpoints", default="", help="--rule session6 / session9: comma-separated new checkpoints (run dir names label them)")
@@ -140,10 +158,11 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
         jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in (SESSION6 if args.rule == "session6" else SESSION9)]
-    elif args.rule in ("session8", "session8b", "session10"):
-        jobs = [(n, args.checkpoint, n) for n in {"session8": SESSION8, "session8b": SESSION8B, "session10": SESSION10}[args.rule]]
+    elif args.rule in ("session8", "session8b", "session10", "session10b"):
+        sets = {"session8": SESSION8, "session8b": SESSION8B, "session10": SESSION10, "session10b": SESSION10B}
+        jobs = [(n, args.checkpoint, n) for n in sets[args.rule]]
     else:
-        names = [n for n in SETTINGS if n not in ("as_is", "readout128", *SESSION8, *SESSION8B, *SESSION9)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
+        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8, *SESSION8B, *SESSION9, *SESSION10, *SESSION10B)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
         unknown = [n for n in names if n not in SETTINGS]
         if unknown:
             print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)
@@ -156,11 +175,11 @@ def main(argv: list[str] | None = None) -> int:
         folder = VideoFolder(Path(args.data) / args.split, model.cfg.image_size, limit=args.limit)
         vids = [v.name for v in folder.videos]
         opts = {"checkpoint": shown(ck), "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass,
-                "readout": model.cfg.readout, "readout_size": model.cfg.readout_size}
+                "readout": model.cfg.readout, "readout_size": model.cfg.readout_size, "readout_local": model.cfg.readout_local}
         rows[row] = {"options": opts if args.rule != "session5" else SETTINGS[n],
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])
-    chosen = {"session5": choose, "session10": choose_session10}.get(args.rule, choose_session6)(rows)
+    chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b}.get(args.rule, choose_session6)(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -173,6 +192,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.rule == "session10":
         lines += ["", f"Rule (session10): `readout128` if its score is at least {MARGIN} above `as_is`'s, its MOTA at most "
                   f"{MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, else `as_is` -> **{chosen}**."]
+    elif args.rule == "session10b":
+        lines += ["", f"Rule (session10b): `readout128_local` unless its score is more than {WORSE} below `as_is`'s, its MOTA "
+                  f"more than {MOTA_DROP:g} below, arm rate < {ARM} or more than 1 ID switch per video -> **{chosen}**."]
     elif args.rule != "session5":
         lines += ["", f"Rule ({args.rule}): the highest score (mean of ARI-FG, MSC-FG, ARI) among the rows with arm rate >= {ARM} "
                   f"and at most 1 ID switch per video -> **{chosen}**."]

@@ -314,6 +314,18 @@ def test_labels_at_a_higher_resolution():
     assert set(torch.unique(track).tolist()) - {0} <= set(outs[0].ids[0][outs[0].ids[0] > 0].tolist())
     est = ApexPipeline(model).process(frames[0])
     assert est.instance_mask.shape == frames[0].rgb.shape[:2]
+    # readout_local: each label at 2S is one the S x S read gives within one model pixel
+    set_inference_options(model, ["readout_local=true"])
+    assert model.cfg.readout_local is True
+    local, _ = read_labels(outs[0], model.cfg, hi)
+    low, _ = labels_from_output(outs[0])
+    for yy in range(0, 2 * S, 3):
+        for xx in range(0, 2 * S, 3):
+            y0, x0 = yy // 2, xx // 2
+            near = low[0, max(y0 - 1, 0) : y0 + 2, max(x0 - 1, 0) : x0 + 2]
+            assert int(local[0, yy, xx]) in set(near.flatten().tolist())
+    with pytest.raises(ConfigError):
+        set_inference_options(model, ["readout_local=maybe"])
     for bad in ({"readout_size": S // 2, "readout": "posterior"}, {"readout_size": 2 * S, "readout": "masks"}):
         with pytest.raises(ConfigError):
             dataclasses.replace(get_preset("test"), **bad).validate()

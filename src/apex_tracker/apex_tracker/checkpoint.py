@@ -14,9 +14,10 @@ from workcell.errors import CheckpointError, ConfigError
 
 # config fields that shape no tensor and may change at inference: object filtering (thesis sec. 4.3.3) and
 # the readout of the labels (ApexConfig.readout)
-INFERENCE_FIELDS = ("pres_threshold", "filter_min_mass", "readout", "readout_size")
+INFERENCE_FIELDS = ("pres_threshold", "filter_min_mass", "readout", "readout_size", "readout_local")
 TEXT_FIELDS = ("readout",)  # the others are numbers
 INT_FIELDS = ("readout_size",)
+BOOL_FIELDS = ("readout_local",)
 
 
 def save_model(model: Apex, path: Path | str, extra: dict | None = None) -> None:
@@ -55,16 +56,21 @@ def load_model(path: Path | str, preset: str | None = None) -> Apex:
     return model
 
 
-def parse_inference_options(items: list[str]) -> dict[str, float | str]:
+def parse_inference_options(items: list[str]) -> dict[str, float | str | bool]:
     """``KEY=VALUE`` strings -> {field: value} for INFERENCE_FIELDS (numbers, text for TEXT_FIELDS); anything else
     is refused (ConfigError)."""
-    new: dict[str, float | str] = {}
+    new: dict[str, float | str | bool] = {}
     for item in items:
         key, sep, val = item.partition("=")
         if not sep or key not in INFERENCE_FIELDS:
             raise ConfigError(f"--set {item!r}: expected KEY=VALUE with KEY one of {', '.join(INFERENCE_FIELDS)}")
         if key in TEXT_FIELDS:
             new[key] = val
+            continue
+        if key in BOOL_FIELDS:
+            if val.lower() not in ("true", "false", "1", "0"):
+                raise ConfigError(f"--set {item!r}: {val!r} is not true or false")
+            new[key] = val.lower() in ("true", "1")
             continue
         try:
             new[key] = int(val) if key in INT_FIELDS else float(val)

@@ -58,6 +58,11 @@ class ApexConfig:
     # instead of the model's pixel grid. 0 = at image_size (sessions 8-9). The pushing data is 128x128 (docs/apex.md,
     # session 10)
     readout_size: int = 0
+    # with readout_size: at each pixel the label read at readout_size is chosen only among the labels that the
+    # model-resolution readout gives within one model pixel (3x3) of it, so the sharper read moves label borders
+    # but does not draw new regions (e.g. thin lines along sharp background edges, which the upsampled background
+    # mean blurs). False: among all present components (session 10, docs/apex.md)
+    readout_local: bool = False
     # object filtering by mask mass (training and inference): a candidate counts as present (track id, carried
     # to the next frame) only if its mask m_k exceeds 1/2 (the majority of the mixture weight) in at least this
     # many pixels; the P carried slots are the present ones with the most such pixels. 0 = by presence alone,

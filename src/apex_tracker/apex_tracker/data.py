@@ -46,8 +46,8 @@ class Video:
     robot_mask: np.ndarray  # (T, S, S) bool
 
 
-def load_video(path: Path, size: int) -> Video:
-    """Read one `pushing` video_<seed>.npz and resize it to ``size``."""
+def load_video(path: Path, size: int | None) -> Video:
+    """Read one `pushing` video_<seed>.npz and resize it to ``size`` (None: keep its own size)."""
     try:
         with np.load(path, allow_pickle=False) as z:
             rgb, mask = z["rgb"], z["mask"]
@@ -56,6 +56,8 @@ def load_video(path: Path, size: int) -> Video:
         raise DatasetError(f"{path}: not a readable pushing video ({exc})") from exc
     if rgb.ndim != 4 or rgb.shape[-1] != 3 or rgb.dtype != np.uint8:
         raise DatasetError(f"{path}: rgb must be (T, H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+    if size is None:
+        return Video(path.stem, rgb, mask.astype(np.uint16), robot.astype(bool))
     return Video(
         path.stem,
         resize_rgb(rgb, size),

@@ -193,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     from pathlib import Path
 
     from apex_tracker.checkpoint import INFERENCE_FIELDS, load_model, set_inference_options
-    from apex_tracker.data import VideoFolder
+    from apex_tracker.data import VideoFolder, load_video
     from apex_tracker.figures import video_figure
 
     p = argparse.ArgumentParser(prog="python -m apex_tracker.evaluate", description=main.__doc__)
@@ -221,7 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.write_text(json.dumps(scores, indent=2) + "\n")
     _write_md(scores, args, argv)
     if args.figure is not None and folder.videos:
-        video_figure(model, folder.videos[0], args.figure)
+        native = load_video(folder.dir / f"{names[0]}.npz", None) if model.cfg.readout_size else None
+        video_figure(model, folder.videos[0], args.figure, native=native)
     for k in ("ari_fg", "msc_fg", "ari", "msc", "mot_mota", "mot_id_switches_per_video", "mot_with_robot_mota", "mot_arm_ignored_mota",
               "robot_segmented_rate", "robot_single_component_rate"):
         print(f"{k:32s} {scores.get(k, float('nan')):.3f}")

@@ -744,15 +744,29 @@ def labels_at(out: FrameOutput, x_hi: Tensor, cfg: ApexConfig) -> tuple[Tensor, 
     a higher resolution than the model's (``ApexConfig.readout_size``): the mixing weights m_k and the colour means
     mu_k are upsampled bilinearly (the weights still sum to one), and r_k = m_k N(x'; mu_k, sigma_k) / sum_j ... is
     evaluated on the sharper frame x', so label borders follow the frame's colour edges instead of the model's
-    64x64 pixel grid. Needs a frame from a posterior readout (``out.means``). Returns (B, H', W') component
+    64x64 pixel grid; with ``readout_local`` only among the labels the model-resolution readout gives within one
+    model pixel. Needs a frame from a posterior readout (``out.means``). Returns (B, H', W') component
     indices and track ids as ``labels_from_output``."""
     if out.means is None:
         raise ValueError("labels_at needs a frame output with the component means (a posterior readout at inference)")
-    B, K, _, h, w = out.means.shape
+    B, _, _, h, w = out.means.shape
     size = tuple(x_hi.shape[-2:])
-    m = Fn.interpolate(out.masks.float(), size=size, mode="bilinear", align_corners=False)
-    mu = Fn.interpolate(out.means.float().reshape(B, K * 3, h, w), size=size, mode="bilinear", align_corners=False)
-    return labels_from_output(out, _responsibilities(sgmm_joint(x_hi, m, mu.view(B, K, 3, *size), cfg), out.pres))
+    # only the background and the candidates present in some batch element (the argmax of the posterior is the
+    # argmax of log m_k N(x; mu_k, sigma_k) over them): a few of the 1 + K1 components, so less work at H' x W'
+    keep = torch.cat([torch.ones_like(out.pres[:, :1]), (out.pres > 0.5).to(out.pres.dtype)], 1) > 0.5  # (B, 1+K1)
+    idx = keep.any(0).nonzero().flatten()  # (K',), 0 first
+    K = len(idx)
+    m = Fn.interpolate(out.masks[:, idx].float(), size=size, mode="bilinear", align_corners=False)
+    mu = Fn.interpolate(out.means[:, idx].float().reshape(B, K * 3, h, w), size=size, mode="bilinear", align_corners=False)
+    allowed = keep[:, idx, None, None]  # (B, K', 1, 1)
+    if cfg.readout_local:  # only the labels of the model-resolution readout within one model pixel
+        low = torch.searchsorted(idx, labels_from_output(out)[0])  # (B, h, w) positions in idx
+        near = Fn.max_pool2d(Fn.one_hot(low, K).permute(0, 3, 1, 2).float(), 3, stride=1, padding=1)
+        allowed = allowed & (Fn.interpolate(near, size=size, mode="nearest") > 0.5)
+    joint = sgmm_joint(x_hi, m, mu.view(B, K, 3, *size), cfg).masked_fill(~allowed, float("-inf"))
+    comp = idx[joint.argmax(1)]  # (B, H', W') component index, 0 = background
+    ids = torch.cat([torch.zeros_like(out.ids[:, :1]), out.ids.clamp_min(0)], 1)  # (B, 1+K1)
+    return comp, torch.gather(ids, 1, comp.flatten(1)).view_as(comp)
 
 
 def read_labels(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None) -> tuple[Tensor, Tensor]:
