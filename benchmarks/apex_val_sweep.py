@@ -9,6 +9,8 @@
         --out benchmarks/results/apex_val_select_session9
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session10 --out benchmarks/results/apex_val_readout_session10
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session10b --out benchmarks/results/apex_val_readout_session10b
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session10c --checkpoints runs/apex_s10c/best.pt \
+        --out benchmarks/results/apex_val_select_session10c
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -54,6 +56,14 @@ choose at each pixel only among the labels the 64x64 read gives within one model
 model as it is (`as_is`) and `readout128_local`; since the change is for the published masks' sake, it is chosen
 unless it is worse: score at least `as_is`'s - 0.005, MOTA at most 5 below, arm rate >= 0.8, at most 1 ID switch
 per video. The test split is run once, with the setting chosen here.
+
+Session 10c (`--rule session10c`, fixed before the run was trained): the thesis's inclusive KL(p || q) for z_what /
+z_where (sec. 4.3.4; `inclusive_kl`, off since session 2 and never compared on the pushing data) in the shipped
+stage 2 (from the session-3 stage-1 weights, residual propagation, presence by mask mass, `max_objects` 8,
+`max_scale` 0.3, 3,871 iterations, one thread, seed 0). Candidates: the shipped model as it is (`shipped:as_is`) and
+the new best.pt with the shipped inference options (`shipped_read`: threshold 0.7, posterior read at 128x128, local).
+The new checkpoint replaces the shipped one only with a margin: score at least 0.01 higher, MOTA at most 5 lower,
+arm rate >= 0.8 and at most 1 ID switch per video; the test split is then run once with it.
 """
 
 from __future__ import annotations
@@ -78,6 +88,7 @@ SETTINGS: dict[str, dict[str, float | str]] = {
     "posterior_filter_pres0.5": {"readout": "posterior_filter", "pres_threshold": 0.5},
     "readout128": {"readout_size": 128},  # the posterior read at 128x128 (session 10), the checkpoint's other options
     "readout128_local": {"readout_size": 128, "readout_local": "true"},  # ... among the nearby 64x64 labels (10b)
+    "shipped_read": {"pres_threshold": 0.7, "readout": "posterior", "readout_size": 128, "readout_local": "true"},  # 10c
 }
 SESSION8 = ("as_is", "posterior", "posterior_pres0.5")  # settings of the shipped model under --rule session8
 SESSION8B = ("posterior", "posterior_filter", "posterior_filter_pres0.5")  # --rule session8b
@@ -85,6 +96,7 @@ SESSION6 = ("train", "pres0.7")  # settings of each new checkpoint under --rule 
 SESSION9 = ("posterior_pres0.7", "posterior_pres0.5")  # settings of each new checkpoint under --rule session9
 SESSION10 = ("as_is", "readout128")  # settings of the shipped model under --rule session10
 SESSION10B = ("as_is", "readout128_local")  # --rule session10b
+SESSION10C = ("shipped_read",)  # settings of each new checkpoint under --rule session10c
 MARGIN, MOTA_DROP, WORSE = 0.01, 5.0, 0.005  # --rule session10 / session10b
 COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
@@ -121,6 +133,15 @@ def choose_session10(rows: dict[str, dict]) -> str:
     return "readout128" if ok else "as_is"
 
 
+def choose_session10c(rows: dict[str, dict]) -> str:
+    """The session-10c rule (module docstring): a new checkpoint only with a margin over the shipped model."""
+    base = rows["shipped:as_is"]
+    ok = [n for n, r in rows.items() if n != "shipped:as_is" and score(r) >= score(base) + MARGIN
+          and r["mot_mota"] >= base["mot_mota"] - MOTA_DROP and r["robot_segmented_rate"] >= ARM
+          and r["mot_id_switches_per_video"] <= 1.0]
+    return max(ok, key=lambda n: score(rows[n])) if ok else "shipped:as_is"
+
+
 def choose_session10b(rows: dict[str, dict]) -> str:
     """The session-10b rule (module docstring): ``readout128_local`` unless it is worse than ``as_is``."""
     base, new = rows["as_is"], rows["readout128_local"]
@@ -136,10 +157,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", default="val", help="val (default); choosing settings on test is not clean practice")
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
-    p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b"), default="session5",
+    p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b", "session10c"), default="session5",
                    help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
                         "session8 / session8b: the label readout of one --checkpoint; session10: its resolution")
-    p.add_argument("--checkpoints", default="", help="--rule session6 / session9: comma-separated new checkpoints (run dir names label them)")
+    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
     import torch
@@ -151,18 +172,19 @@ def main(argv: list[str] | None = None) -> int:
     from workcell.paths import repo_relative as shown
 
     torch.set_num_threads(1)
-    if args.rule in ("session6", "session9"):
+    if args.rule in ("session6", "session9", "session10c"):
         cks = [c.strip() for c in args.checkpoints.split(",") if c.strip()]
         if not cks:
             print(f"error: --rule {args.rule} needs --checkpoints", file=sys.stderr)
             return 2
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
-        jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in (SESSION6 if args.rule == "session6" else SESSION9)]
+        per = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C}[args.rule]
+        jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in per]
     elif args.rule in ("session8", "session8b", "session10", "session10b"):
         sets = {"session8": SESSION8, "session8b": SESSION8B, "session10": SESSION10, "session10b": SESSION10B}
         jobs = [(n, args.checkpoint, n) for n in sets[args.rule]]
     else:
-        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8, *SESSION8B, *SESSION9, *SESSION10, *SESSION10B)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
+        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8, *SESSION8B, *SESSION9, *SESSION10, *SESSION10B, *SESSION10C)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
         unknown = [n for n in names if n not in SETTINGS]
         if unknown:
             print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)
@@ -179,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         rows[row] = {"options": opts if args.rule != "session5" else SETTINGS[n],
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])
-    chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b}.get(args.rule, choose_session6)(rows)
+    chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b,
+              "session10c": choose_session10c}.get(args.rule, choose_session6)(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -192,6 +215,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.rule == "session10":
         lines += ["", f"Rule (session10): `readout128` if its score is at least {MARGIN} above `as_is`'s, its MOTA at most "
                   f"{MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, else `as_is` -> **{chosen}**."]
+    elif args.rule == "session10c":
+        lines += ["", f"Rule (session10c): a new checkpoint only if its score is at least {MARGIN} above `shipped:as_is`'s, its "
+                  f"MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video -> **{chosen}**."]
     elif args.rule == "session10b":
         lines += ["", f"Rule (session10b): `readout128_local` unless its score is more than {WORSE} below `as_is`'s, its MOTA "
                   f"more than {MOTA_DROP:g} below, arm rate < {ARM} or more than 1 ID switch per video -> **{chosen}**."]
