@@ -1,0 +1,58 @@
+"""The APEX diagnostics in benchmarks/: the resolution ceiling and the per-object error counts, on small synthetic
+ground truth (no model, no dataset)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _module(name: str):  # noqa: ANN202
+    spec = importlib.util.spec_from_file_location(name, REPO / "benchmarks" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _video(tmp_path: Path) -> Path:
+    """One 2-frame 16x16 video: frame 0 one object with an odd-pixel border, frame 1 two objects; an arm strip."""
+    mask = np.zeros((2, 16, 16), np.uint16)
+    mask[0, 4:9, 4:9] = 1  # 5x5: its last row and column fall off the 8x8 read (pixel centres 1, 3, ..., 15)
+    mask[1, 2:6, 2:6] = 1
+    mask[1, 10:14, 10:14] = 2
+    robot = np.zeros((2, 16, 16), bool)
+    robot[:, :, 15] = True
+    split = tmp_path / "val"
+    split.mkdir()
+    np.savez(split / "video_0.npz", rgb=np.zeros((2, 16, 16, 3), np.uint8), mask=mask, robot_mask=robot)
+    return split
+
+
+def test_ceiling_is_perfect_at_the_native_size_and_loses_one_object_frames_below(tmp_path):
+    ceiling = _module("apex_resolution_ceiling").ceiling
+    split = _video(tmp_path)
+    full = ceiling(split, 16)
+    assert full["ari_fg"] == 1.0 and full["msc_fg"] == 1.0 and full["mot_mota"] == 100.0
+    half = ceiling(split, 8)
+    assert half["frames_one_object"] == 1.0 and half["frames_two_plus"] == 1.0
+    assert half["ari_fg_one_object"] == 0.0  # border pixels read as background: the one-object frame scores 0
+    assert half["ari_fg_two_plus"] > 0.5  # the two aligned 4x4 objects survive the 8x8 read
+
+
+def test_object_error_rows():
+    rows_of = _module("apex_object_errors").instance_rows
+    mask = np.zeros((8, 8), np.int64)
+    mask[1:5, 1:5] = 1  # 16 pixels
+    robot = np.zeros((8, 8), bool)
+    robot[:, 6:] = True
+    pred = np.zeros((8, 8), np.int64)
+    pred[1:5, 1:4] = 7  # 12 of the object's pixels
+    pred[1:5, 4:8] = 9  # 4 of its pixels + 8 on the arm + 4 elsewhere
+    (r,) = rows_of(mask, robot, pred)
+    assert r["pixels"] == 16 and r["side"] == 4 and r["labels"] == 2
+    assert r["main_share"] == 12 / 16 and r["second_share"] == 4 / 16 and r["bg_share"] == 0.0
+    assert r["matched"] == 1.0 and r["main_on_arm"] == 0.0 and r["second_on_arm"] == 8 / 16
