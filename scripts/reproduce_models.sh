@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Reproduce the shipped checkpoints on this 2-core CPU machine (no GPU).
 #
-#   scripts/reproduce_models.sh apex        # models/apex_cpu: 60 min + 55-61 min of training (one core)
+#   scripts/reproduce_models.sh apex        # models/apex_cpu: 60 min + 56 min of training (one core)
 #   scripts/reproduce_models.sh dreamup3d   # models/dreamup3d_cpu: 75 min + 40 min of training (one core)
 #   scripts/reproduce_models.sh --help
 #
@@ -12,7 +12,7 @@
 # APEX stops at the shipped runs' iteration counts instead (--stop-at 4890: where session 3's
 # --max-minutes stopped stage 1; 3871: stage 2's count since session 4), so with one thread it repeats
 # the shipped weights bit for bit and then says so; a slower machine takes longer than the shipped
-# 60 + 55-61 min.
+# 60 + 56 min.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 usage() { sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; }
@@ -32,10 +32,11 @@ case "$1" in
     done
     # stage 1: the cpu preset (session 3's shipped model)
     $WC train apex --config cpu --data data/pushing --out runs/repro_apex_stage1 --threads 1 --stop-at 4890 --resume
-    # stage 2 (session 9): residual propagation, propagated presence by mask mass, boxes of at most 0.3 of the
-    # image side and 8 carried slots, fine-tuned from stage 1
+    # stage 2 (session 10): residual propagation, propagated presence by mask mass, boxes of at most 0.3 of the
+    # image side, 8 carried slots and the thesis's inclusive KL, fine-tuned from stage 1
     $WC train apex --config cpu --data data/pushing --out runs/repro_apex_stage2 --init runs/repro_apex_stage1/best.pt \
-      --set prop_residual=true --set prop_keep_by_mass=true --set max_objects=8 --set max_scale=0.3 --threads 1 --stop-at 3871
+      --set prop_residual=true --set prop_keep_by_mass=true --set max_objects=8 --set max_scale=0.3 \
+      --set inclusive_kl=true --threads 1 --stop-at 3871
     # the inference options chosen on val in sessions 5, 8 and 10 (benchmarks/apex_val_sweep.py); weights unchanged
     OPTS=(--set pres_threshold=0.7 --set readout=posterior --set readout_size=128 --set readout_local=true)
     $PY -m apex_tracker.evaluate --checkpoint runs/repro_apex_stage2/best.pt --data data/pushing --split test \
