@@ -48,8 +48,7 @@ def video_figure(model: Apex, video: Video, path: Path | str, frames: int = 10, 
     model.eval()
     x = torch.from_numpy(video.rgb).permute(0, 3, 1, 2).float()[None] / 255.0
     outs = model.infer(x, need_loss=True)
-    if native is not None and model.cfg.readout != "masks":  # the loss path keeps no component means: read again
-        outs_fast = model.infer(x)
+    reads = outs if native is None else model.infer(x)  # the loss path keeps no component means for labels_at
     pal = _palette()
     T = min(frames, len(outs))
     show = video if native is None else native
@@ -57,11 +56,8 @@ def video_figure(model: Apex, video: Video, path: Path | str, frames: int = 10, 
     rows: list[list[np.ndarray]] = [[], [], [], []]
     for t in range(T):
         o = outs[t]
-        if native is None:
-            _, track = labels_from_output(o)
-        else:
-            full = torch.from_numpy(np.ascontiguousarray(native.rgb[t : t + 1])).permute(0, 3, 1, 2).float() / 255.0
-            _, track = read_labels(outs_fast[t] if model.cfg.readout != "masks" else o, model.cfg, full)
+        full = None if native is None else torch.from_numpy(np.ascontiguousarray(native.rgb[t : t + 1])).permute(0, 3, 1, 2).float() / 255.0
+        _, track = read_labels(reads[t], model.cfg, full)
         rows[0].append(show.rgb[t])
         rows[1].append(_at((o.recon[0].float().clamp(0, 1).permute(1, 2, 0).numpy() * 255).astype(np.uint8), S))
         rows[2].append(_at(pal[track[0].numpy() % len(pal)], S))
