@@ -723,20 +723,21 @@ def _responsibilities(joint: Tensor, z_pres: Tensor) -> Tensor:
     return torch.softmax(joint.masked_fill(~keep[..., None, None], float("-inf")), dim=1)
 
 
-def labels_from_output(out: FrameOutput, weights: Tensor | None = None) -> tuple[Tensor, Tensor]:
-    """Argmax labels: of ``weights`` (B, 1+K1, H', W') when given (``labels_at``), else of the posterior
-    responsibilities when the frame has them (``ApexConfig.readout`` not "masks"), else of the mixing weights m_k.
-    Returns (B, H, W) long component index (0 = background, k = candidate k-1) and (B, H, W) long track-id image
-    (0 = background). Absent candidates get no pixel."""
-    if weights is None:
-        weights = out.resp if out.resp is not None else out.masks
-    m = weights.clone()
+def labels_from_output(out: FrameOutput) -> tuple[Tensor, Tensor]:
+    """Argmax labels: of the posterior responsibilities when the frame has them (``ApexConfig.readout`` not
+    "masks"), else of the mixing weights m_k. Returns (B, H, W) long component index (0 = background,
+    k = candidate k-1) and (B, H, W) long track-id image (0 = background). Absent candidates get no pixel."""
+    m = (out.resp if out.resp is not None else out.masks).clone()
     absent = out.pres < 0.5  # (B, K1)
     m[:, 1:][absent] = -1.0
     comp = m.argmax(1)
+    return comp, _track_image(out, comp)
+
+
+def _track_image(out: FrameOutput, comp: Tensor) -> Tensor:
+    """(B, H, W) component indices (0 = background) -> (B, H, W) track ids (0 = background)."""
     ids = torch.cat([torch.zeros_like(out.ids[:, :1]), out.ids.clamp_min(0)], 1)  # (B, 1+K1)
-    track = torch.gather(ids, 1, comp.flatten(1)).view_as(comp)
-    return comp, track
+    return torch.gather(ids, 1, comp.flatten(1)).view_as(comp)
 
 
 def labels_at(out: FrameOutput, x_hi: Tensor, cfg: ApexConfig) -> tuple[Tensor, Tensor]:
@@ -765,8 +766,7 @@ def labels_at(out: FrameOutput, x_hi: Tensor, cfg: ApexConfig) -> tuple[Tensor, 
         allowed = allowed & (Fn.interpolate(near, size=size, mode="nearest") > 0.5)
     joint = sgmm_joint(x_hi, m, mu.view(B, K, 3, *size), cfg).masked_fill(~allowed, float("-inf"))
     comp = idx[joint.argmax(1)]  # (B, H', W') component index, 0 = background
-    ids = torch.cat([torch.zeros_like(out.ids[:, :1]), out.ids.clamp_min(0)], 1)  # (B, 1+K1)
-    return comp, torch.gather(ids, 1, comp.flatten(1)).view_as(comp)
+    return comp, _track_image(out, comp)
 
 
 def read_labels(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None) -> tuple[Tensor, Tensor]:
