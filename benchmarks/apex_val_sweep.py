@@ -11,6 +11,9 @@
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session10b --out benchmarks/results/apex_val_readout_session10b
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session10c --checkpoints runs/apex_s10c/best.pt \
         --out benchmarks/results/apex_val_select_session10c
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session11 --out benchmarks/results/apex_val_slots_session11
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session11b --checkpoints runs/apex_s11/best.pt \
+        --out benchmarks/results/apex_val_select_session11b
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -64,6 +67,22 @@ stage 2 (from the session-3 stage-1 weights, residual propagation, presence by m
 the new best.pt with the shipped inference options (`shipped_read`: threshold 0.7, posterior read at 128x128, local).
 The new checkpoint replaces the shipped one only with a margin: score at least 0.01 higher, MOTA at most 5 lower,
 arm rate >= 0.8 and at most 1 ID switch per video; the test split is then run once with it.
+
+Session 11 (`--rule session11`, fixed before any val video was scored with it): the number of carried slots P
+(`max_objects`, an inference option since session 11: it sizes only the recurrent state). The shipped model was
+trained with P = 8 and keeps 6.8 of them present on average at the end of training (train_log.jsonl), most of them
+on the arm; when all P are taken, the slots explaining the fewest pixels, the small objects, lose their place.
+Candidates: the shipped model as it is (`as_is`, P = 8) and the same weights with P = 10 (`slots10`) and P = 12
+(`slots12`). The highest-scoring of `slots10` / `slots12` replaces `as_is` only with a margin: score at least 0.01
+above `as_is`, MOTA at most 5 below, arm rate >= 0.8 and at most 1 ID switch per video; the test split is then run
+once, with the setting chosen here.
+`--rule session11b` (fixed before the run was trained): the shipped stage 2 (session 10c's recipe from the
+session-3 stage-1 weights: residual propagation, presence by mask mass, `max_scale` 0.3, inclusive KL, one thread,
+seed 0) trained with P = 12 (`max_objects=12`; +4 components of 28, so fewer iterations fit the 2-hour budget: a
+56-minute limit). Candidates: the shipped model as shipped after `--rule session11` (`shipped:as_is`) and the new
+best.pt with the shipped inference options at its own P (`shipped_read`). It replaces the shipped one by the
+session-10c rule: score at least 0.01 higher, MOTA at most 5 lower, arm rate >= 0.8 and at most 1 ID switch per
+video; the test split is then run once with it.
 """
 
 from __future__ import annotations
@@ -89,6 +108,8 @@ SETTINGS: dict[str, dict[str, float | str]] = {
     "readout128": {"readout_size": 128},  # the posterior read at 128x128 (session 10), the checkpoint's other options
     "readout128_local": {"readout_size": 128, "readout_local": "true"},  # ... among the nearby 64x64 labels (10b)
     "shipped_read": {"pres_threshold": 0.7, "readout": "posterior", "readout_size": 128, "readout_local": "true"},  # 10c
+    "slots10": {"max_objects": 10},  # carried slots P at inference (session 11), the checkpoint's other options
+    "slots12": {"max_objects": 12},
 }
 SESSION8 = ("as_is", "posterior", "posterior_pres0.5")  # settings of the shipped model under --rule session8
 SESSION8B = ("posterior", "posterior_filter", "posterior_filter_pres0.5")  # --rule session8b
@@ -96,7 +117,8 @@ SESSION6 = ("train", "pres0.7")  # settings of each new checkpoint under --rule 
 SESSION9 = ("posterior_pres0.7", "posterior_pres0.5")  # settings of each new checkpoint under --rule session9
 SESSION10 = ("as_is", "readout128")  # settings of the shipped model under --rule session10
 SESSION10B = ("as_is", "readout128_local")  # --rule session10b
-SESSION10C = ("shipped_read",)  # settings of each new checkpoint under --rule session10c
+SESSION10C = ("shipped_read",)  # settings of each new checkpoint under --rule session10c (and session11b)
+SESSION11 = ("as_is", "slots10", "slots12")  # settings of the shipped model under --rule session11
 MARGIN, MOTA_DROP, WORSE = 0.01, 5.0, 0.005  # --rule session10 / session10b
 COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
@@ -142,6 +164,15 @@ def choose_session10c(rows: dict[str, dict]) -> str:
     return max(ok, key=lambda n: score(rows[n])) if ok else "shipped:as_is"
 
 
+def choose_session11(rows: dict[str, dict]) -> str:
+    """The session-11 rule (module docstring): more carried slots only with a margin over ``as_is``."""
+    base = rows["as_is"]
+    ok = [n for n, r in rows.items() if n != "as_is" and score(r) >= score(base) + MARGIN
+          and r["mot_mota"] >= base["mot_mota"] - MOTA_DROP and r["robot_segmented_rate"] >= ARM
+          and r["mot_id_switches_per_video"] <= 1.0]
+    return max(ok, key=lambda n: score(rows[n])) if ok else "as_is"
+
+
 def choose_session10b(rows: dict[str, dict]) -> str:
     """The session-10b rule (module docstring): ``readout128_local`` unless it is worse than ``as_is``."""
     base, new = rows["as_is"], rows["readout128_local"]
@@ -157,10 +188,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", default="val", help="val (default); choosing settings on test is not clean practice")
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
-    p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b", "session10c"), default="session5",
+    p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b", "session10c",
+                                          "session11", "session11b"), default="session5",
                    help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
                         "session8 / session8b: the label readout of one --checkpoint; session10: its resolution")
-    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c: comma-separated new checkpoints (run dir names label them)")
+    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11b: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
     import torch
@@ -172,19 +204,19 @@ def main(argv: list[str] | None = None) -> int:
     from workcell.paths import repo_relative as shown
 
     torch.set_num_threads(1)
-    if args.rule in ("session6", "session9", "session10c"):
+    if args.rule in ("session6", "session9", "session10c", "session11b"):
         cks = [c.strip() for c in args.checkpoints.split(",") if c.strip()]
         if not cks:
             print(f"error: --rule {args.rule} needs --checkpoints", file=sys.stderr)
             return 2
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
-        per = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C}[args.rule]
+        per = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11b": SESSION10C}[args.rule]
         jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in per]
-    elif args.rule in ("session8", "session8b", "session10", "session10b"):
-        sets = {"session8": SESSION8, "session8b": SESSION8B, "session10": SESSION10, "session10b": SESSION10B}
+    elif args.rule in ("session8", "session8b", "session10", "session10b", "session11"):
+        sets = {"session8": SESSION8, "session8b": SESSION8B, "session10": SESSION10, "session10b": SESSION10B, "session11": SESSION11}
         jobs = [(n, args.checkpoint, n) for n in sets[args.rule]]
     else:
-        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8, *SESSION8B, *SESSION9, *SESSION10, *SESSION10B, *SESSION10C)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
+        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8, *SESSION8B, *SESSION9, *SESSION10, *SESSION10B, *SESSION10C, *SESSION11)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
         unknown = [n for n in names if n not in SETTINGS]
         if unknown:
             print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)
@@ -196,13 +228,13 @@ def main(argv: list[str] | None = None) -> int:
         set_inference_options(model, [f"{k}={v}" for k, v in SETTINGS[n].items()])
         folder = VideoFolder(Path(args.data) / args.split, model.cfg.image_size, limit=args.limit)
         vids = [v.name for v in folder.videos]
-        opts = {"checkpoint": shown(ck), "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass,
+        opts = {"checkpoint": shown(ck), "max_objects": model.cfg.max_objects, "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass,
                 "readout": model.cfg.readout, "readout_size": model.cfg.readout_size, "readout_local": model.cfg.readout_local}
         rows[row] = {"options": opts if args.rule != "session5" else SETTINGS[n],
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])
     chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b,
-              "session10c": choose_session10c}.get(args.rule, choose_session6)(rows)
+              "session10c": choose_session10c, "session11": choose_session11, "session11b": choose_session10c}.get(args.rule, choose_session6)(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -215,8 +247,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.rule == "session10":
         lines += ["", f"Rule (session10): `readout128` if its score is at least {MARGIN} above `as_is`'s, its MOTA at most "
                   f"{MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, else `as_is` -> **{chosen}**."]
-    elif args.rule == "session10c":
-        lines += ["", f"Rule (session10c): a new checkpoint only if its score is at least {MARGIN} above `shipped:as_is`'s, its "
+    elif args.rule == "session11":
+        lines += ["", f"Rule (session11): `slots10` / `slots12` (the higher score) only if its score is at least {MARGIN} above "
+                  f"`as_is`'s, its MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, "
+                  f"else `as_is` -> **{chosen}**."]
+    elif args.rule in ("session10c", "session11b"):
+        lines += ["", f"Rule ({args.rule}): a new checkpoint only if its score is at least {MARGIN} above `shipped:as_is`'s, its "
                   f"MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video -> **{chosen}**."]
     elif args.rule == "session10b":
         lines += ["", f"Rule (session10b): `readout128_local` unless its score is more than {WORSE} below `as_is`'s, its MOTA "

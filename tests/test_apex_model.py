@@ -186,13 +186,22 @@ def test_inference_options_change_in_the_file_and_in_memory(tmp_path, capsys):
     assert again.cfg.pres_threshold == 0.7 and json.loads((tmp_path / "config.json").read_text())["pres_threshold"] == 0.7
     for (k, a), b in zip(model.state_dict().items(), again.state_dict().values()):
         assert torch.equal(a, b), k
-    for bad in ("max_objects=3", "pres_threshold", "pres_threshold=high"):
+    for bad in ("z_what_dim=3", "pres_threshold", "pres_threshold=high", "max_objects=many"):
         assert main([str(tmp_path / "model.pt"), "--set", bad]) == 2
     assert "error" in capsys.readouterr().out
     set_inference_options(model, ["filter_min_mass=12", "pres_threshold=0.6"])
     assert model.cfg.filter_min_mass == 12.0 and model.cfg.pres_threshold == 0.6
     with pytest.raises(ConfigError):
         set_inference_options(model, ["grid=8"])
+    # the carried slots P size only the recurrent state: more of them than trained with step and carry P slots
+    set_inference_options(model, [f"max_objects={model.cfg.max_objects + 2}"])
+    P = model.cfg.max_objects
+    with torch.no_grad():
+        x = torch.rand(1, 3, model.cfg.image_size, model.cfg.image_size)
+        out, state = model.step(x, model.init_state(1), sample=False, need_loss=False)
+        out, state = model.step(x, state, sample=False, need_loss=False)
+    assert state.box.shape == (1, P, 4) and state.ids.shape == (1, P)
+    assert out.masks.shape[1] == 1 + P + model.cfg.num_cells
 
 
 def _frames(S=48, T=6):

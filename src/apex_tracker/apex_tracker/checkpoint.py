@@ -14,9 +14,10 @@ from workcell.errors import CheckpointError, ConfigError
 
 # config fields that shape no tensor and may change at inference: object filtering (thesis sec. 4.3.3) and
 # the readout of the labels (ApexConfig.readout)
-INFERENCE_FIELDS = ("pres_threshold", "filter_min_mass", "readout", "readout_size", "readout_local")
+# max_objects (P, the carried slots) sizes only the recurrent state (ApexState), no weight: it can differ from training
+INFERENCE_FIELDS = ("pres_threshold", "filter_min_mass", "readout", "readout_size", "readout_local", "max_objects")
 TEXT_FIELDS = ("readout",)  # the others are numbers
-INT_FIELDS = ("readout_size",)
+INT_FIELDS = ("readout_size", "max_objects")
 BOOL_FIELDS = ("readout_local",)
 
 
@@ -43,7 +44,7 @@ def load_model(path: Path | str, preset: str | None = None) -> Apex:
         if preset not in PRESETS:
             raise CheckpointError(f"{path}: unknown preset {preset!r}")
         want = PRESETS[preset]
-        arch = ("image_size", "enc_channels", "feat_channels", "grid", "max_objects", "z_what_dim", "z_bg_dim", "rnn_hidden", "feat_glimpse", "obj_glimpse", "bg_mod_size", "ablation")
+        arch = ("image_size", "enc_channels", "feat_channels", "grid", "z_what_dim", "z_bg_dim", "rnn_hidden", "feat_glimpse", "obj_glimpse", "bg_mod_size", "ablation")
         diff = [k for k in arch if getattr(want, k) != getattr(cfg, k)]
         if diff:
             raise CheckpointError(f"{path}: trained with another config than preset {preset!r} (differs in {diff})")
