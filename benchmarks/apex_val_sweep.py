@@ -12,6 +12,7 @@
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session10c --checkpoints runs/apex_s10c/best.pt \
         --out benchmarks/results/apex_val_select_session10c
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session11 --out benchmarks/results/apex_val_slots_session11
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session11c --out benchmarks/results/apex_val_sigma_session11c
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session11b --checkpoints runs/apex_s11/best.pt \
         --out benchmarks/results/apex_val_select_session11b
 
@@ -83,6 +84,14 @@ seed 0) trained with P = 12 (`max_objects=12`; +4 components of 28, so fewer ite
 best.pt with the shipped inference options at its own P (`shipped_read`). It replaces the shipped one by the
 session-10c rule: score at least 0.01 higher, MOTA at most 5 lower, arm rate >= 0.8 and at most 1 ID switch per
 video; the test split is then run once with it.
+`--rule session11c` (fixed after `--rule session11` was scored, where P = 10 / 12 changed the val score by -0.001,
+and before these rows were scored): a temperature of the 128x128 posterior read (`readout_sigma_scale`, an inference
+option since session 11: sigma_fg and sigma_bg multiplied by it in that read only). The second labels on objects lie
+on the borders with the arm, where the upsampled mixing weights decide; a scale < 1 lets the frame's colours weigh
+more. Candidates: the shipped model as it is (`as_is`, scale 1) and scales 0.5 (`sigma0.5`), 0.7 (`sigma0.7`) and 1.4
+(`sigma1.4`). The highest-scoring of the three replaces `as_is` only with the session-11 margin (score at least 0.01
+above, MOTA at most 5 below, arm rate >= 0.8, at most 1 ID switch per video); the test split is then run once, with
+the setting chosen here.
 """
 
 from __future__ import annotations
@@ -110,6 +119,7 @@ SETTINGS: dict[str, dict[str, float | str]] = {
     "shipped_read": {"pres_threshold": 0.7, "readout": "posterior", "readout_size": 128, "readout_local": "true"},  # 10c
     "slots10": {"max_objects": 10},  # carried slots P at inference (session 11), the checkpoint's other options
     "slots12": {"max_objects": 12},
+    **{f"sigma{k}": {"readout_sigma_scale": k} for k in (0.5, 0.7, 1.4)},  # the 128x128 read's temperature (11c)
 }
 SESSION8 = ("as_is", "posterior", "posterior_pres0.5")  # settings of the shipped model under --rule session8
 SESSION8B = ("posterior", "posterior_filter", "posterior_filter_pres0.5")  # --rule session8b
@@ -119,6 +129,7 @@ SESSION10 = ("as_is", "readout128")  # settings of the shipped model under --rul
 SESSION10B = ("as_is", "readout128_local")  # --rule session10b
 SESSION10C = ("shipped_read",)  # settings of each new checkpoint under --rule session10c (and session11b)
 SESSION11 = ("as_is", "slots10", "slots12")  # settings of the shipped model under --rule session11
+SESSION11C = ("as_is", "sigma0.5", "sigma0.7", "sigma1.4")  # --rule session11c
 MARGIN, MOTA_DROP, WORSE = 0.01, 5.0, 0.005  # --rule session10 / session10b
 COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
@@ -189,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
     p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b", "session10c",
-                                          "session11", "session11b"), default="session5",
+                                          "session11", "session11b", "session11c"), default="session5",
                    help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
                         "session8 / session8b: the label readout of one --checkpoint; session10: its resolution")
     p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11b: comma-separated new checkpoints (run dir names label them)")
@@ -212,11 +223,12 @@ def main(argv: list[str] | None = None) -> int:
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
         per = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11b": SESSION10C}[args.rule]
         jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in per]
-    elif args.rule in ("session8", "session8b", "session10", "session10b", "session11"):
-        sets = {"session8": SESSION8, "session8b": SESSION8B, "session10": SESSION10, "session10b": SESSION10B, "session11": SESSION11}
+    elif args.rule in ("session8", "session8b", "session10", "session10b", "session11", "session11c"):
+        sets = {"session8": SESSION8, "session8b": SESSION8B, "session10": SESSION10, "session10b": SESSION10B, "session11": SESSION11,
+                "session11c": SESSION11C}
         jobs = [(n, args.checkpoint, n) for n in sets[args.rule]]
     else:
-        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8, *SESSION8B, *SESSION9, *SESSION10, *SESSION10B, *SESSION10C, *SESSION11)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
+        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8, *SESSION8B, *SESSION9, *SESSION10, *SESSION10B, *SESSION10C, *SESSION11, *SESSION11C)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
         unknown = [n for n in names if n not in SETTINGS]
         if unknown:
             print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)
@@ -229,12 +241,13 @@ def main(argv: list[str] | None = None) -> int:
         folder = VideoFolder(Path(args.data) / args.split, model.cfg.image_size, limit=args.limit)
         vids = [v.name for v in folder.videos]
         opts = {"checkpoint": shown(ck), "max_objects": model.cfg.max_objects, "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass,
-                "readout": model.cfg.readout, "readout_size": model.cfg.readout_size, "readout_local": model.cfg.readout_local}
+                "readout": model.cfg.readout, "readout_size": model.cfg.readout_size, "readout_local": model.cfg.readout_local,
+                "readout_sigma_scale": model.cfg.readout_sigma_scale}
         rows[row] = {"options": opts if args.rule != "session5" else SETTINGS[n],
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])
     chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b,
-              "session10c": choose_session10c, "session11": choose_session11, "session11b": choose_session10c}.get(args.rule, choose_session6)(rows)
+              "session10c": choose_session10c, "session11": choose_session11, "session11c": choose_session11, "session11b": choose_session10c}.get(args.rule, choose_session6)(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -247,8 +260,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.rule == "session10":
         lines += ["", f"Rule (session10): `readout128` if its score is at least {MARGIN} above `as_is`'s, its MOTA at most "
                   f"{MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, else `as_is` -> **{chosen}**."]
-    elif args.rule == "session11":
-        lines += ["", f"Rule (session11): `slots10` / `slots12` (the higher score) only if its score is at least {MARGIN} above "
+    elif args.rule in ("session11", "session11c"):
+        lines += ["", f"Rule ({args.rule}): the highest-scoring of {', '.join(f'`{n}`' for n in sets[args.rule][1:])} only if its score is at least {MARGIN} above "
                   f"`as_is`'s, its MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, "
                   f"else `as_is` -> **{chosen}**."]
     elif args.rule in ("session10c", "session11b"):

@@ -335,6 +335,19 @@ def test_labels_at_a_higher_resolution():
             assert int(local[0, yy, xx]) in set(near.flatten().tolist())
     with pytest.raises(ConfigError):
         set_inference_options(model, ["readout_local=maybe"])
+    # readout_sigma_scale: a temperature of the 2S read only; 1 changes nothing, and near 0 the colour alone decides
+    # (the mixing weights no longer matter: uniform ones give the same labels)
+    set_inference_options(model, ["readout_local=false", "readout_sigma_scale=1.0"])
+    assert torch.equal(read_labels(outs[0], model.cfg, hi)[0], labels_at(outs[0], hi, model.cfg)[0])
+    set_inference_options(model, ["readout_sigma_scale=0.001"])
+    sharp = labels_at(outs[0], hi, model.cfg)[0]
+    flat = dataclasses.replace(outs[0], masks=torch.full_like(outs[0].masks, 1.0 / outs[0].masks.shape[1]))
+    assert torch.equal(sharp, labels_at(flat, hi, model.cfg)[0])
+    assert not torch.equal(labels_at(flat, hi, dataclasses.replace(model.cfg, readout_sigma_scale=1.0))[0],
+                           labels_at(outs[0], hi, dataclasses.replace(model.cfg, readout_sigma_scale=1.0))[0])
+    for bad in ("readout_sigma_scale=0", "readout_sigma_scale=-1"):
+        with pytest.raises(ConfigError):
+            set_inference_options(model, [bad])
     for bad in ({"readout_size": S // 2, "readout": "posterior"}, {"readout_size": 2 * S, "readout": "masks"}):
         with pytest.raises(ConfigError):
             dataclasses.replace(get_preset("test"), **bad).validate()

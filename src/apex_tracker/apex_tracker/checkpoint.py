@@ -15,7 +15,8 @@ from workcell.errors import CheckpointError, ConfigError
 # config fields that shape no tensor and may change at inference: object filtering (thesis sec. 4.3.3) and
 # the readout of the labels (ApexConfig.readout)
 # max_objects (P, the carried slots) sizes only the recurrent state (ApexState), no weight: it can differ from training
-INFERENCE_FIELDS = ("pres_threshold", "filter_min_mass", "readout", "readout_size", "readout_local", "max_objects")
+INFERENCE_FIELDS = ("pres_threshold", "filter_min_mass", "readout", "readout_size", "readout_local", "max_objects",
+                    "readout_sigma_scale")
 TEXT_FIELDS = ("readout",)  # the others are numbers
 INT_FIELDS = ("readout_size", "max_objects")
 BOOL_FIELDS = ("readout_local",)

@@ -63,6 +63,10 @@ class ApexConfig:
     # but does not draw new regions (e.g. thin lines along sharp background edges, which the upsampled background
     # mean blurs). False: among all present components (session 10, docs/apex.md)
     readout_local: bool = False
+    # with readout_size: the SGMM standard deviations (sigma_fg, sigma_bg, their ratio kept) are multiplied by this in
+    # the readout at readout_size only, a temperature of the posterior: < 1 lets colour weigh more than the upsampled
+    # mixing weights at label borders. Training and the model-resolution readout keep the thesis's values (session 11)
+    readout_sigma_scale: float = 1.0
     # object filtering by mask mass (training and inference): a candidate counts as present (track id, carried
     # to the next frame) only if its mask m_k exceeds 1/2 (the majority of the mixture weight) in at least this
     # many pixels; the P carried slots are the present ones with the most such pixels. 0 = by presence alone,
@@ -150,6 +154,8 @@ class ApexConfig:
         if self.readout_size and (self.readout_size < self.image_size or self.readout == "masks"):
             raise ConfigError(f"readout_size must be 0 or >= image_size ({self.image_size}) with a posterior readout, "
                               f"got {self.readout_size} with readout {self.readout!r}")
+        if not self.readout_sigma_scale > 0:
+            raise ConfigError(f"readout_sigma_scale must be > 0, got {self.readout_sigma_scale}")
         if not 0 < self.min_scale < self.max_scale <= 1.0:
             raise ConfigError("need 0 < min_scale < max_scale <= 1")
         if self.grid < 1 or self.max_objects < 1:

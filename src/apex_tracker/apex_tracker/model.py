@@ -13,7 +13,7 @@ No rclpy here: the node and the pipeline call this core.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 import torch.nn.functional as Fn
@@ -746,7 +746,7 @@ def labels_at(out: FrameOutput, x_hi: Tensor, cfg: ApexConfig) -> tuple[Tensor, 
     mu_k are upsampled bilinearly (the weights still sum to one), and r_k = m_k N(x'; mu_k, sigma_k) / sum_j ... is
     evaluated on the sharper frame x', so label borders follow the frame's colour edges instead of the model's
     64x64 pixel grid; with ``readout_local`` only among the labels the model-resolution readout gives within one
-    model pixel. Needs a frame from a posterior readout (``out.means``). Returns (B, H', W') component
+    model pixel; sigma_fg and sigma_bg multiplied by ``readout_sigma_scale``. Needs a frame from a posterior readout (``out.means``). Returns (B, H', W') component
     indices and track ids as ``labels_from_output``."""
     if out.means is None:
         raise ValueError("labels_at needs a frame output with the component means (a posterior readout at inference)")
@@ -764,6 +764,8 @@ def labels_at(out: FrameOutput, x_hi: Tensor, cfg: ApexConfig) -> tuple[Tensor, 
         low = torch.searchsorted(idx, labels_from_output(out)[0])  # (B, h, w) positions in idx
         near = Fn.max_pool2d(Fn.one_hot(low, K).permute(0, 3, 1, 2).float(), 3, stride=1, padding=1)
         allowed = allowed & (Fn.interpolate(near, size=size, mode="nearest") > 0.5)
+    if cfg.readout_sigma_scale != 1.0:  # a sharper (< 1) or softer posterior for this read only
+        cfg = replace(cfg, sigma_fg=cfg.sigma_fg * cfg.readout_sigma_scale, sigma_bg=cfg.sigma_bg * cfg.readout_sigma_scale)
     joint = sgmm_joint(x_hi, m, mu.view(B, K, 3, *size), cfg).masked_fill(~allowed, float("-inf"))
     comp = idx[joint.argmax(1)]  # (B, H', W') component index, 0 = background
     return comp, _track_image(out, comp)
