@@ -13,8 +13,8 @@
         --out benchmarks/results/apex_val_select_session10c
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session11 --out benchmarks/results/apex_val_slots_session11
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session11c --out benchmarks/results/apex_val_sigma_session11c
-    .venv/bin/python benchmarks/apex_val_sweep.py --rule session11b --checkpoints runs/apex_s11/best.pt \
-        --out benchmarks/results/apex_val_select_session11b
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session11d --checkpoints runs/apex_s11d/best.pt \
+        --out benchmarks/results/apex_val_select_session11d
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -92,6 +92,15 @@ more. Candidates: the shipped model as it is (`as_is`, scale 1) and scales 0.5 (
 (`sigma1.4`). The highest-scoring of the three replaces `as_is` only with the session-11 margin (score at least 0.01
 above, MOTA at most 5 below, arm rate >= 0.8, at most 1 ID switch per video); the test split is then run once, with
 the setting chosen here.
+`--rule session11d` (fixed before the run was trained; it replaces session11b, which was not run: P = 10 / 12 at
+inference moved nothing, so the cap on carried slots is not what loses the small objects). In the val figures a
+small object next to the gripper shares one component with it from the first frame on (one discovery cell of
+32x32 pixels at 128 holds both), and once a propagated component explains it, the context term (eq. 4.18) keeps
+discovery from taking it. The experiment: the shipped stage 2 (session 10c's recipe from the session-3 stage-1
+weights, P = 8) with a finer discovery grid, G = 6 (`grid=6`: D = 36 cells of about 21x21 pixels at 128, the size of
+the small objects; grid sizes no weight), in a 56-minute limit so that stage 1 + stage 2 stay within 2 hours.
+Candidates and choice as `--rule session11b` (the session-10c rule: score at least 0.01 above `shipped:as_is`, MOTA
+at most 5 lower, arm rate >= 0.8, at most 1 ID switch per video); the test split is then run once with it.
 """
 
 from __future__ import annotations
@@ -200,10 +209,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
     p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b", "session10c",
-                                          "session11", "session11b", "session11c"), default="session5",
+                                          "session11", "session11b", "session11c",
+                                          "session11d"), default="session5",
                    help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
                         "session8 / session8b: the label readout of one --checkpoint; session10: its resolution")
-    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11b: comma-separated new checkpoints (run dir names label them)")
+    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11b / session11d: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
     import torch
@@ -215,13 +225,13 @@ def main(argv: list[str] | None = None) -> int:
     from workcell.paths import repo_relative as shown
 
     torch.set_num_threads(1)
-    if args.rule in ("session6", "session9", "session10c", "session11b"):
+    if args.rule in ("session6", "session9", "session10c", "session11b", "session11d"):
         cks = [c.strip() for c in args.checkpoints.split(",") if c.strip()]
         if not cks:
             print(f"error: --rule {args.rule} needs --checkpoints", file=sys.stderr)
             return 2
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
-        per = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11b": SESSION10C}[args.rule]
+        per = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11b": SESSION10C, "session11d": SESSION10C}[args.rule]
         jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in per]
     elif args.rule in ("session8", "session8b", "session10", "session10b", "session11", "session11c"):
         sets = {"session8": SESSION8, "session8b": SESSION8B, "session10": SESSION10, "session10b": SESSION10B, "session11": SESSION11,
@@ -247,7 +257,8 @@ def main(argv: list[str] | None = None) -> int:
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])
     chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b,
-              "session10c": choose_session10c, "session11": choose_session11, "session11c": choose_session11, "session11b": choose_session10c}.get(args.rule, choose_session6)(rows)
+              "session10c": choose_session10c, "session11": choose_session11, "session11c": choose_session11, "session11b": choose_session10c,
+              "session11d": choose_session10c}.get(args.rule, choose_session6)(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -264,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += ["", f"Rule ({args.rule}): the highest-scoring of {', '.join(f'`{n}`' for n in sets[args.rule][1:])} only if its score is at least {MARGIN} above "
                   f"`as_is`'s, its MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, "
                   f"else `as_is` -> **{chosen}**."]
-    elif args.rule in ("session10c", "session11b"):
+    elif args.rule in ("session10c", "session11b", "session11d"):
         lines += ["", f"Rule ({args.rule}): a new checkpoint only if its score is at least {MARGIN} above `shipped:as_is`'s, its "
                   f"MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video -> **{chosen}**."]
     elif args.rule == "session10b":
