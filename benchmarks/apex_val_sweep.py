@@ -13,8 +13,8 @@
         --out benchmarks/results/apex_val_select_session10c
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session11 --out benchmarks/results/apex_val_slots_session11
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session11c --out benchmarks/results/apex_val_sigma_session11c
-    .venv/bin/python benchmarks/apex_val_sweep.py --rule session11d --checkpoints runs/apex_s11d/best.pt \
-        --out benchmarks/results/apex_val_select_session11d
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session11e --checkpoints runs/apex_s11e/best.pt \
+        --out benchmarks/results/apex_val_select_session11e
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -101,6 +101,18 @@ weights, P = 8) with a finer discovery grid, G = 6 (`grid=6`: D = 36 cells of ab
 the small objects; grid sizes no weight), in a 56-minute limit so that stage 1 + stage 2 stay within 2 hours.
 Candidates and choice as `--rule session11b` (the session-10c rule: score at least 0.01 above `shipped:as_is`, MOTA
 at most 5 lower, arm rate >= 0.8, at most 1 ID switch per video); the test split is then run once with it.
+Not scored: the G = 6 run was stopped after 138 iterations (6 min): at 2.6 s per iteration alone (the shipped recipe:
+0.85 s) the 56 minutes would hold about 1,300 iterations, and the shipped recipe's own 20-video val score at 1,500
+iterations was 0.386 against 0.462 at its best (3,750; train_log.jsonl), so the run could not have told the grid
+from the shorter training.
+`--rule session11e` (fixed before the run was trained): the same first-frame merge, attacked at the same cost per
+iteration. A discovered object's Bernoulli presence prior is 0.01 in the `cpu` preset (session 3, against too many
+discoveries while training from scratch; the thesis-like default is 0.1), so a second discovery costs about
+log(1/0.01) = 4.6 nats and one component covering the gripper and the small object next to it is cheap. The
+experiment: the shipped stage 2 (session 10c's recipe from the session-3 stage-1 weights: P = 8, G = 4, `max_scale`
+0.3, inclusive KL, one thread, seed 0, 3,871 iterations) with `pres_prior_disc=0.1`. Candidates and choice as
+`--rule session11b` (the session-10c rule: score at least 0.01 above `shipped:as_is`, MOTA at most 5 lower, arm rate
+>= 0.8, at most 1 ID switch per video); the test split is then run once with it.
 """
 
 from __future__ import annotations
@@ -210,10 +222,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
     p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b", "session10c",
                                           "session11", "session11b", "session11c",
-                                          "session11d"), default="session5",
+                                          "session11d", "session11e"), default="session5",
                    help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
                         "session8 / session8b: the label readout of one --checkpoint; session10: its resolution")
-    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11b / session11d: comma-separated new checkpoints (run dir names label them)")
+    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11b / d / e: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
     import torch
@@ -225,13 +237,13 @@ def main(argv: list[str] | None = None) -> int:
     from workcell.paths import repo_relative as shown
 
     torch.set_num_threads(1)
-    if args.rule in ("session6", "session9", "session10c", "session11b", "session11d"):
+    if args.rule in ("session6", "session9", "session10c", "session11b", "session11d", "session11e"):
         cks = [c.strip() for c in args.checkpoints.split(",") if c.strip()]
         if not cks:
             print(f"error: --rule {args.rule} needs --checkpoints", file=sys.stderr)
             return 2
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
-        per = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11b": SESSION10C, "session11d": SESSION10C}[args.rule]
+        per = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11b": SESSION10C, "session11d": SESSION10C, "session11e": SESSION10C}[args.rule]
         jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in per]
     elif args.rule in ("session8", "session8b", "session10", "session10b", "session11", "session11c"):
         sets = {"session8": SESSION8, "session8b": SESSION8B, "session10": SESSION10, "session10b": SESSION10B, "session11": SESSION11,
@@ -258,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         rows[row]["score"] = score(rows[row])
     chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b,
               "session10c": choose_session10c, "session11": choose_session11, "session11c": choose_session11, "session11b": choose_session10c,
-              "session11d": choose_session10c}.get(args.rule, choose_session6)(rows)
+              "session11d": choose_session10c, "session11e": choose_session10c}.get(args.rule, choose_session6)(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -275,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += ["", f"Rule ({args.rule}): the highest-scoring of {', '.join(f'`{n}`' for n in sets[args.rule][1:])} only if its score is at least {MARGIN} above "
                   f"`as_is`'s, its MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, "
                   f"else `as_is` -> **{chosen}**."]
-    elif args.rule in ("session10c", "session11b", "session11d"):
+    elif args.rule in ("session10c", "session11b", "session11d", "session11e"):
         lines += ["", f"Rule ({args.rule}): a new checkpoint only if its score is at least {MARGIN} above `shipped:as_is`'s, its "
                   f"MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video -> **{chosen}**."]
     elif args.rule == "session10b":
