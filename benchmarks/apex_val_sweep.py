@@ -15,6 +15,8 @@
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session11c --out benchmarks/results/apex_val_sigma_session11c
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session11e --checkpoints runs/apex_s11e/best.pt \
         --out benchmarks/results/apex_val_select_session11e
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session11f --checkpoints runs/apex_s11f/best.pt \
+        --out benchmarks/results/apex_val_seed_session11f
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -113,6 +115,11 @@ experiment: the shipped stage 2 (session 10c's recipe from the session-3 stage-1
 0.3, inclusive KL, one thread, seed 0, 3,871 iterations) with `pres_prior_disc=0.1`. Candidates and choice as
 `--rule session11b` (the session-10c rule: score at least 0.01 above `shipped:as_is`, MOTA at most 5 lower, arm rate
 >= 0.8, at most 1 ID switch per video); the test split is then run once with it.
+Result: 0.603 against 0.626, MOTA -238 against -206 (benchmarks/results/apex_val_select_session11e.md); the shipped
+model stays and the test split was not run. `--rule session11f` (fixed before the run was trained): how much of such
+a difference one seed makes. The shipped stage 2 exactly (session 10c's recipe and command) with `--seed 1` instead
+of 0, scored on val beside the shipped model with the shipped inference options; a measurement only, never shipped
+(too little of session 11 is left to test and ship a new checkpoint), so the rule chooses nothing.
 """
 
 from __future__ import annotations
@@ -222,10 +229,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
     p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b", "session10c",
                                           "session11", "session11b", "session11c",
-                                          "session11d", "session11e"), default="session5",
+                                          "session11d", "session11e", "session11f"), default="session5",
                    help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
                         "session8 / session8b: the label readout of one --checkpoint; session10: its resolution")
-    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11b / d / e: comma-separated new checkpoints (run dir names label them)")
+    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11b / d / e / f: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
     import torch
@@ -237,13 +244,13 @@ def main(argv: list[str] | None = None) -> int:
     from workcell.paths import repo_relative as shown
 
     torch.set_num_threads(1)
-    if args.rule in ("session6", "session9", "session10c", "session11b", "session11d", "session11e"):
+    if args.rule in ("session6", "session9", "session10c", "session11b", "session11d", "session11e", "session11f"):
         cks = [c.strip() for c in args.checkpoints.split(",") if c.strip()]
         if not cks:
             print(f"error: --rule {args.rule} needs --checkpoints", file=sys.stderr)
             return 2
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
-        per = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11b": SESSION10C, "session11d": SESSION10C, "session11e": SESSION10C}[args.rule]
+        per = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11b": SESSION10C, "session11d": SESSION10C, "session11e": SESSION10C, "session11f": SESSION10C}[args.rule]
         jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in per]
     elif args.rule in ("session8", "session8b", "session10", "session10b", "session11", "session11c"):
         sets = {"session8": SESSION8, "session8b": SESSION8B, "session10": SESSION10, "session10b": SESSION10B, "session11": SESSION11,
@@ -270,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         rows[row]["score"] = score(rows[row])
     chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b,
               "session10c": choose_session10c, "session11": choose_session11, "session11c": choose_session11, "session11b": choose_session10c,
-              "session11d": choose_session10c, "session11e": choose_session10c}.get(args.rule, choose_session6)(rows)
+              "session11d": choose_session10c, "session11e": choose_session10c, "session11f": lambda rows: "shipped:as_is"}.get(args.rule, choose_session6)(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -290,6 +297,8 @@ def main(argv: list[str] | None = None) -> int:
     elif args.rule in ("session10c", "session11b", "session11d", "session11e"):
         lines += ["", f"Rule ({args.rule}): a new checkpoint only if its score is at least {MARGIN} above `shipped:as_is`'s, its "
                   f"MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video -> **{chosen}**."]
+    elif args.rule == "session11f":
+        lines += ["", "Rule (session11f): a measurement of the spread between seeds; nothing is chosen, the shipped model stays."]
     elif args.rule == "session10b":
         lines += ["", f"Rule (session10b): `readout128_local` unless its score is more than {WORSE} below `as_is`'s, its MOTA "
                   f"more than {MOTA_DROP:g} below, arm rate < {ARM} or more than 1 ID switch per video -> **{chosen}**."]
