@@ -194,22 +194,14 @@ def choose_session10(rows: dict[str, dict]) -> str:
     return "readout128" if ok else "as_is"
 
 
-def choose_session10c(rows: dict[str, dict]) -> str:
-    """The session-10c rule (module docstring): a new checkpoint only with a margin over the shipped model."""
-    base = rows["shipped:as_is"]
-    ok = [n for n, r in rows.items() if n != "shipped:as_is" and score(r) >= score(base) + MARGIN
+def choose_with_margin(rows: dict[str, dict], base_row: str = "shipped:as_is") -> str:
+    """The session-10c rule (module docstring), also session 11's: the best other row only with a margin over
+    ``base_row`` (score at least MARGIN higher, MOTA at most MOTA_DROP lower, arm rate, ID switches); else ``base_row``."""
+    base = rows[base_row]
+    ok = [n for n, r in rows.items() if n != base_row and score(r) >= score(base) + MARGIN
           and r["mot_mota"] >= base["mot_mota"] - MOTA_DROP and r["robot_segmented_rate"] >= ARM
           and r["mot_id_switches_per_video"] <= 1.0]
-    return max(ok, key=lambda n: score(rows[n])) if ok else "shipped:as_is"
-
-
-def choose_session11(rows: dict[str, dict]) -> str:
-    """The session-11 rule (module docstring): more carried slots only with a margin over ``as_is``."""
-    base = rows["as_is"]
-    ok = [n for n, r in rows.items() if n != "as_is" and score(r) >= score(base) + MARGIN
-          and r["mot_mota"] >= base["mot_mota"] - MOTA_DROP and r["robot_segmented_rate"] >= ARM
-          and r["mot_id_switches_per_video"] <= 1.0]
-    return max(ok, key=lambda n: score(rows[n])) if ok else "as_is"
+    return max(ok, key=lambda n: score(rows[n])) if ok else base_row
 
 
 def choose_session10b(rows: dict[str, dict]) -> str:
@@ -276,8 +268,9 @@ def main(argv: list[str] | None = None) -> int:
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])
     chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b,
-              "session10c": choose_session10c, "session11": choose_session11, "session11c": choose_session11, "session11b": choose_session10c,
-              "session11d": choose_session10c, "session11e": choose_session10c, "session11f": lambda rows: "shipped:as_is"}.get(args.rule, choose_session6)(rows)
+              "session10c": choose_with_margin, "session11": lambda rows: choose_with_margin(rows, "as_is"),
+              "session11c": lambda rows: choose_with_margin(rows, "as_is"), "session11b": choose_with_margin,
+              "session11d": choose_with_margin, "session11e": choose_with_margin, "session11f": lambda rows: "shipped:as_is"}.get(args.rule, choose_session6)(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
