@@ -155,9 +155,13 @@ SESSION6 = ("train", "pres0.7")  # settings of each new checkpoint under --rule 
 SESSION9 = ("posterior_pres0.7", "posterior_pres0.5")  # settings of each new checkpoint under --rule session9
 SESSION10 = ("as_is", "readout128")  # settings of the shipped model under --rule session10
 SESSION10B = ("as_is", "readout128_local")  # --rule session10b
-SESSION10C = ("shipped_read",)  # settings of each new checkpoint under --rule session10c (and session11b)
+SESSION10C = ("shipped_read",)  # settings of each new checkpoint under --rule session10c (and session11e / 11f)
 SESSION11 = ("as_is", "slots10", "slots12")  # settings of the shipped model under --rule session11
 SESSION11C = ("as_is", "sigma0.5", "sigma0.7", "sigma1.4")  # --rule session11c
+# the rules that score new checkpoints (--checkpoints) against the shipped model: the settings each is read with;
+# session11b and session11d were declared but never scored (module docstring), so they have no command
+CHECKPOINT_RULES = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11e": SESSION10C,
+                    "session11f": SESSION10C}
 MARGIN, MOTA_DROP, WORSE = 0.01, 5.0, 0.005  # --rule session10 / session10b
 COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
@@ -220,11 +224,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
     p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b", "session10c",
-                                          "session11", "session11b", "session11c",
-                                          "session11d", "session11e", "session11f"), default="session5",
+                                          "session11", "session11c", "session11e", "session11f"), default="session5",
                    help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
                         "session8 / session8b: the label readout of one --checkpoint; session10: its resolution")
-    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11b / d / e / f: comma-separated new checkpoints (run dir names label them)")
+    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11e / session11f: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
     import torch
@@ -236,13 +239,13 @@ def main(argv: list[str] | None = None) -> int:
     from workcell.paths import repo_relative as shown
 
     torch.set_num_threads(1)
-    if args.rule in ("session6", "session9", "session10c", "session11b", "session11d", "session11e", "session11f"):
+    if args.rule in CHECKPOINT_RULES:
         cks = [c.strip() for c in args.checkpoints.split(",") if c.strip()]
         if not cks:
             print(f"error: --rule {args.rule} needs --checkpoints", file=sys.stderr)
             return 2
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
-        per = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11b": SESSION10C, "session11d": SESSION10C, "session11e": SESSION10C, "session11f": SESSION10C}[args.rule]
+        per = CHECKPOINT_RULES[args.rule]
         jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in per]
     elif args.rule in ("session8", "session8b", "session10", "session10b", "session11", "session11c"):
         sets = {"session8": SESSION8, "session8b": SESSION8B, "session10": SESSION10, "session10b": SESSION10B, "session11": SESSION11,
@@ -269,8 +272,7 @@ def main(argv: list[str] | None = None) -> int:
         rows[row]["score"] = score(rows[row])
     chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b,
               "session10c": choose_with_margin, "session11": lambda rows: choose_with_margin(rows, "as_is"),
-              "session11c": lambda rows: choose_with_margin(rows, "as_is"), "session11b": choose_with_margin,
-              "session11d": choose_with_margin, "session11e": choose_with_margin, "session11f": lambda rows: "shipped:as_is"}.get(args.rule, choose_session6)(rows)
+              "session11c": lambda rows: choose_with_margin(rows, "as_is"), "session11e": choose_with_margin, "session11f": lambda rows: "shipped:as_is"}.get(args.rule, choose_session6)(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -287,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += ["", f"Rule ({args.rule}): the highest-scoring of {', '.join(f'`{n}`' for n in sets[args.rule][1:])} only if its score is at least {MARGIN} above "
                   f"`as_is`'s, its MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, "
                   f"else `as_is` -> **{chosen}**."]
-    elif args.rule in ("session10c", "session11b", "session11d", "session11e"):
+    elif args.rule in ("session10c", "session11e"):
         lines += ["", f"Rule ({args.rule}): a new checkpoint only if its score is at least {MARGIN} above `shipped:as_is`'s, its "
                   f"MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video -> **{chosen}**."]
     elif args.rule == "session11f":
