@@ -17,6 +17,9 @@
         --out benchmarks/results/apex_val_select_session11e
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session11f --checkpoints runs/apex_s11f/best.pt \
         --out benchmarks/results/apex_val_seed_session11f
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule device1 \
+        --checkpoints runs/device/r64/model.pt,runs/device/r64g8/model.pt,runs/device/r128/model.pt \
+        --out benchmarks/results/apex_val_select_device1
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -120,6 +123,16 @@ model stays and the test split was not run. `--rule session11f` (fixed before th
 a difference one seed makes. The shipped stage 2 exactly (session 10c's recipe and command) with `--seed 1` instead
 of 0, scored on val beside the shipped model with the shipped inference options; a measurement only, never shipped
 (too little of session 11 is left to test and ship a new checkpoint), so the rule chooses nothing.
+
+`--rule device1` (fixed in session 12, before any such model was trained: no accelerator was lent then): the
+checkpoints `scripts/device_train_apex.sh` brings back from a lent accelerator (`runs/device/r64/model.pt`,
+`r64g8`, `r128`: the shipped two-stage recipe with 4x the batch, with an 8x8 discovery grid, and at 128x128).
+Candidates and scores as `--rule session10c` (each new checkpoint with the shipped inference options,
+`shipped_read`); the highest-scoring new row that beats `shipped:as_is` by the margin (score at least 0.01 higher,
+MOTA at most 5 lower, arm rate >= 0.8, at most 1 ID switch per video) is chosen, and then it must meet the frame-rate
+bar on this machine (`workcell bench apex --checkpoint C --threads 1 --frames 600`, median of three runs >= 20 fps);
+if it does not, the next such row is taken, and if none is left the shipped model stays. The test split is then
+run once with the choice.
 """
 
 from __future__ import annotations
@@ -161,7 +174,7 @@ SESSION11C = ("as_is", "sigma0.5", "sigma0.7", "sigma1.4")  # --rule session11c
 # the rules that score new checkpoints (--checkpoints) against the shipped model: the settings each is read with;
 # session11b and session11d were declared but never scored (module docstring), so they have no command
 CHECKPOINT_RULES = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11e": SESSION10C,
-                    "session11f": SESSION10C}
+                    "session11f": SESSION10C, "device1": SESSION10C}
 MARGIN, MOTA_DROP, WORSE = 0.01, 5.0, 0.005  # --rule session10 / session10b
 COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
@@ -224,10 +237,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
     p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b", "session10c",
-                                          "session11", "session11c", "session11e", "session11f"), default="session5",
+                                          "session11", "session11c", "session11e", "session11f", "device1"), default="session5",
                    help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
                         "session8 / session8b: the label readout of one --checkpoint; session10: its resolution")
-    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11e / session11f: comma-separated new checkpoints (run dir names label them)")
+    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11e / session11f / device1: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
     import torch
@@ -272,7 +285,8 @@ def main(argv: list[str] | None = None) -> int:
         rows[row]["score"] = score(rows[row])
     chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b,
               "session10c": choose_with_margin, "session11": lambda rows: choose_with_margin(rows, "as_is"),
-              "session11c": lambda rows: choose_with_margin(rows, "as_is"), "session11e": choose_with_margin, "session11f": lambda rows: "shipped:as_is"}.get(args.rule, choose_session6)(rows)
+              "session11c": lambda rows: choose_with_margin(rows, "as_is"), "session11e": choose_with_margin, "device1": choose_with_margin,
+              "session11f": lambda rows: "shipped:as_is"}.get(args.rule, choose_session6)(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -289,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += ["", f"Rule ({args.rule}): the highest-scoring of {', '.join(f'`{n}`' for n in sets[args.rule][1:])} only if its score is at least {MARGIN} above "
                   f"`as_is`'s, its MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, "
                   f"else `as_is` -> **{chosen}**."]
-    elif args.rule in ("session10c", "session11e"):
+    elif args.rule in ("session10c", "session11e", "device1"):
         lines += ["", f"Rule ({args.rule}): a new checkpoint only if its score is at least {MARGIN} above `shipped:as_is`'s, its "
                   f"MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video -> **{chosen}**."]
     elif args.rule == "session11f":

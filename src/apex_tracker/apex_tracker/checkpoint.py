@@ -25,7 +25,8 @@ BOOL_FIELDS = ("readout_local",)
 def save_model(model: Apex, path: Path | str, extra: dict | None = None) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"config": model.cfg.to_dict(), "state_dict": model.state_dict(), **(extra or {})}
+    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}  # CPU tensors, whatever the model's device
+    payload = {"config": model.cfg.to_dict(), "state_dict": state, **(extra or {})}
     tmp = path.with_suffix(path.suffix + ".tmp")
     torch.save(payload, tmp)
     tmp.replace(path)

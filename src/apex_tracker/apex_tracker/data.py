@@ -47,12 +47,19 @@ class Video:
 
 
 def load_video(path: Path, size: int | None) -> Video:
-    """Read one `pushing` video_<seed>.npz and resize it to ``size`` (None: keep its own size)."""
+    """Read one `pushing` video_<seed>.npz, or one of a pack (``apex_tracker.pack``: the frames as WebP), and
+    resize it to ``size`` (None: keep its own size)."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            rgb, mask = z["rgb"], z["mask"]
+            if "rgb" in z.files:
+                rgb = z["rgb"]
+            else:
+                from apex_tracker.pack import decode_frames
+
+                rgb = decode_frames(z["rgb_webp"], z["rgb_webp_ends"], tuple(int(v) for v in z["rgb_shape"]))
+            mask = z["mask"]
             robot = z["robot_mask"] if "robot_mask" in z.files else np.zeros(mask.shape, bool)
-    except (OSError, KeyError, ValueError) as exc:
+    except (OSError, KeyError, ValueError, EOFError) as exc:
         raise DatasetError(f"{path}: not a readable pushing video ({exc})") from exc
     if rgb.ndim != 4 or rgb.shape[-1] != 3 or rgb.dtype != np.uint8:
         raise DatasetError(f"{path}: rgb must be (T, H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from apex_tracker.data import Video
-from apex_tracker.model import Apex, read_labels
+from apex_tracker.model import Apex, model_device, read_labels
 
 ROBOT_LABEL = 65000
 ROBOT_MIN_PIXELS = 20
@@ -45,14 +45,15 @@ def upsample_labels(lab: np.ndarray, size: int) -> np.ndarray:
 def predict_video(model: Apex, rgb: np.ndarray, rgb_full: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """rgb (T, S, S, 3) uint8 at the model size -> (component labels, track-id labels), each (T, S, S); with
     ``rgb_full`` (T, H, W, 3), the video at its native size, and ``readout_size`` set, at readout_size instead."""
-    x = torch.from_numpy(rgb).permute(0, 3, 1, 2).float()[None] / 255.0
+    dev = model_device(model)  # the model's device (training on an accelerator validates there)
+    x = torch.from_numpy(rgb).permute(0, 3, 1, 2).float()[None].to(dev) / 255.0
     outs = model.infer(x)
-    full = None if rgb_full is None else torch.from_numpy(np.ascontiguousarray(rgb_full)).permute(0, 3, 1, 2).float() / 255.0
+    full = None if rgb_full is None else torch.from_numpy(np.ascontiguousarray(rgb_full)).permute(0, 3, 1, 2).float().to(dev) / 255.0
     comps, tracks = [], []
     for t_, o in enumerate(outs):
         c, t = read_labels(o, model.cfg, None if full is None else full[t_ : t_ + 1])
-        comps.append(c[0].numpy())
-        tracks.append(t[0].numpy())
+        comps.append(c[0].cpu().numpy())
+        tracks.append(t[0].cpu().numpy())
     return np.stack(comps), np.stack(tracks)
 
 

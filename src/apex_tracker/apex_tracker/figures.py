@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from apex_tracker.data import Video
-from apex_tracker.model import Apex, labels_from_output, read_labels
+from apex_tracker.model import Apex, labels_from_output, model_device, read_labels
 
 
 def _palette(n: int = 4096) -> np.ndarray:
@@ -46,9 +46,10 @@ def video_figure(model: Apex, video: Video, path: Path | str, frames: int = 10, 
     ``native``: the same video at its own resolution; then the tracks are the published labels (``read_labels``,
     at the checkpoint's readout_size when it sets one) and every row is drawn at that size."""
     model.eval()
-    x = torch.from_numpy(video.rgb).permute(0, 3, 1, 2).float()[None] / 255.0
-    outs = model.infer(x, need_loss=True)
-    reads = outs if native is None else model.infer(x)  # the loss path keeps no component means for labels_at
+    dev = model_device(model)
+    x = torch.from_numpy(video.rgb).permute(0, 3, 1, 2).float()[None].to(dev) / 255.0
+    outs = [o.to("cpu") for o in model.infer(x, need_loss=True)]
+    reads = outs if native is None else [o.to("cpu") for o in model.infer(x)]  # the loss path keeps no means for labels_at
     pal = _palette()
     T = min(frames, len(outs))
     show = video if native is None else native

@@ -284,6 +284,15 @@ class FrameOutput:
     # readout so that the labels can be read at a higher resolution (``labels_at``), else None
     means: Tensor | None = None
 
+    def to(self, device: torch.device | str) -> FrameOutput:
+        """The same frame with every tensor on ``device`` (figures and numpy read CPU tensors)."""
+        return FrameOutput(**{k: (v.to(device) if isinstance(v, Tensor) else v) for k, v in self.__dict__.items()})
+
+
+def model_device(model: nn.Module) -> torch.device:
+    """The device of a model's parameters (CPU for the shipped checkpoints; an accelerator while training there)."""
+    return next(model.parameters()).device
+
 
 # ----------------------------------------------------------------------------------------------
 # the model
@@ -673,7 +682,7 @@ class Apex(nn.Module):
         loglik = kl = ent = video.new_zeros(B)
         n_present = video.new_zeros(())
         for t in range(T):
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+            with torch.autocast(video.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
                 out, state = self.step(video[:, t], state, tau=tau, sample=True, keep_floor=keep_floor)
             loglik = loglik + out.loglik
             kl = kl + out.kl
@@ -696,7 +705,7 @@ class Apex(nn.Module):
         state = self.init_state(video.shape[0], video.device)
         outs = []
         for t in range(video.shape[1]):
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.cfg.bf16):
+            with torch.autocast(video.device.type, dtype=torch.bfloat16, enabled=self.cfg.bf16):
                 out, state = self.step(video[:, t], state, sample=False, need_loss=need_loss)
             outs.append(out)
         return outs

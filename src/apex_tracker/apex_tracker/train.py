@@ -32,6 +32,8 @@ from workcell.errors import CheckpointError, ConfigError, DatasetError
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default="cpu", choices=sorted(PRESETS), help="named preset (default: cpu)")
     p.add_argument("--data", type=Path, help="pushing dataset directory (with train/ and val/)")
+    p.add_argument("--train-videos", type=int, default=None, metavar="N",
+                   help="read only the first N training videos (smoke runs; default: all)")
     p.add_argument("--synthetic", type=int, default=0, help="train on N synthetic moving-shape videos instead of --data")
     p.add_argument("--out", type=Path, required=True, help="run directory (checkpoints, log)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
@@ -51,7 +53,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override any ApexConfig field (repeatable), e.g. --set max_scale=0.5"
     )
+    p.add_argument("--device", default="cpu",
+                   help="torch device to train on: cpu (default), cuda, cuda:N, or auto (cuda when one is there); "
+                        "checkpoints are written with CPU tensors either way")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def resolve_device(name: str) -> torch.device:
+    """``--device`` -> a torch device; a clear error where the asked-for accelerator is not there."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(name)
+    except RuntimeError as exc:
+        raise ConfigError(f"--device {name!r}: not a torch device ({exc})") from exc
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"--device {name!r}: this machine has no CUDA device (torch {torch.__version__})")
+    if dev.type not in ("cpu", "cuda"):
+        raise ConfigError(f"--device {name!r}: only cpu and cuda are supported")
+    return dev
 
 
 def _parse_set(items: list[str]) -> dict[str, Any]:
@@ -83,7 +103,12 @@ def _overrides(args: argparse.Namespace) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     cfg = get_preset(args.config, **_overrides(args))
+    device = resolve_device(getattr(args, "device", "cpu"))
     torch.set_num_threads(cfg.threads)
+    if device.type == "cuda":
+        torch.backends.cudnn.benchmark = True  # fixed input sizes
+        torch.backends.cuda.matmul.allow_tf32 = True
+        torch.backends.cudnn.allow_tf32 = True
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     out: Path = args.out
@@ -96,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
         train_videos = [synthetic_video(s, cfg.image_size) for s in range(args.synthetic)]
         val_videos = [synthetic_video(10**6 + s, cfg.image_size) for s in range(cfg.val_videos)]
     elif args.data is not None:
-        train_folder = VideoFolder(args.data / "train", cfg.image_size)
+        train_folder = VideoFolder(args.data / "train", cfg.image_size, limit=getattr(args, "train_videos", None))
         train_videos = train_folder.videos
         val_dir = args.data / "val"
         val_videos = VideoFolder(val_dir, cfg.image_size, limit=cfg.val_videos).videos if val_dir.is_dir() else []
@@ -107,8 +132,8 @@ def run(args: argparse.Namespace) -> int:
 
     # --- model ------------------------------------------------------------------------------
     model = Apex(cfg)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     it, best, elapsed = 0, -float("inf"), 0.0
+    pending_optim: dict | None = None  # the optimiser state of --resume, loaded once the model is on its device
     last = out / "last.pt"
     if args.resume and last.exists():
         ck = torch.load(last, map_location="cpu", weights_only=True)
@@ -116,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         if mismatch:
             raise CheckpointError(f"{last}: trained with another config (differs in {mismatch}); resume with the same preset and overrides")
         model.load_state_dict(ck["state_dict"])
-        opt.load_state_dict(ck["optim"])
+        pending_optim = ck["optim"]
         it, best, elapsed = int(ck["iteration"]), float(ck["best"]), float(ck["elapsed"])
         torch.set_rng_state(ck["torch_rng"])
         rng = np.random.default_rng([cfg.seed, it])
@@ -141,6 +166,14 @@ def run(args: argparse.Namespace) -> int:
         # the static background: per-pixel median of (up to 2000) training frames (no labels involved)
         frames = np.concatenate([v.rgb[:: max(1, v.rgb.shape[0] // 4)] for v in train_videos[:500]])[:2000]
         model.background.init_static(torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0)
+    model.to(device)
+    if device.type != "cpu":
+        print(f"training on {device} ({torch.cuda.get_device_name(device)})")
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    if pending_optim is not None:
+        opt.load_state_dict(pending_optim)  # Adam's moments follow the parameters' device
+        if device.type == "cuda" and "cuda_rng" in ck:
+            torch.cuda.set_rng_state(ck["cuda_rng"], device)
 
     def checkpoint() -> None:
         torch.save(
@@ -152,6 +185,7 @@ def run(args: argparse.Namespace) -> int:
                 "best": best,
                 "elapsed": elapsed + time.time() - t_start,
                 "torch_rng": torch.get_rng_state(),
+                **({"cuda_rng": torch.cuda.get_rng_state(device)} if device.type == "cuda" else {}),
             },
             out / "last.pt.tmp",
         )
@@ -191,7 +225,7 @@ def run(args: argparse.Namespace) -> int:
             if n:
                 print(f"rescan: {n} new training videos ({len(train_folder)} in all)")
         tau = cfg.tau_start + (cfg.tau_end - cfg.tau_start) * min(1.0, it / max(cfg.tau_anneal, 1))
-        x = sample_clips(train_videos, cfg.batch_size, cfg.seq_len, rng)
+        x = sample_clips(train_videos, cfg.batch_size, cfg.seq_len, rng).to(device, non_blocking=True)
         floor = cfg.keep_floor * max(0.0, 1.0 - it / cfg.keep_floor_iters)
         terms = model(x, tau=tau, keep_floor=floor)
         opt.zero_grad(set_to_none=True)
@@ -226,3 +260,15 @@ def run(args: argparse.Namespace) -> int:
     log.close()
     print(f"done: {it} iterations, best validation score {best:.3f}; checkpoints in {out}")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m apex_tracker.train``: the same as ``workcell train apex``, without the workcell command's imports
+    (what an accelerator machine with only torch, numpy and the metrics' packages needs)."""
+    p = argparse.ArgumentParser(prog="python -m apex_tracker.train", description="train the APEX tracker")
+    add_arguments(p)
+    return run(p.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,104 @@
+#!/usr/bin/env bash
+# APEX training on a lent accelerator, in ONE call of the device tool (docs/apex.md, "Training on an accelerator").
+#
+#   scripts/device_train_apex.sh --prepare     # here, on the CPU machine: data/pushing -> devpack/ (WebP, < 48 MiB),
+#                                              # the wheels the device image lacks -> .whl/ (both git-ignored)
+#   device tool: run(command="bash scripts/device_train_apex.sh", carry=["devpack", ".whl"], timeout_s=590)
+#   DEVICE=cpu MINUTES=0.2 OUT=/tmp/dry bash scripts/device_train_apex.sh   # dry run of the same steps on the CPU
+#
+# On the device machine (python3 with torch, numpy, scipy, scikit-learn, pandas, pillow, tqdm; no package index)
+# it trains three variants of the shipped two-stage recipe AT ONCE on the one GPU (RUNS below), each stage for
+# MINUTES of wall time, with the training's own validation on the packed val videos, and writes under $OUT (what
+# the tool brings back: at most 8 files, two folders down) per run: model.pt (stage 2's best.pt) and log.jsonl
+# (stage 1's log, then stage 2's). Choosing among them is done afterwards, here, on the 40 npz val videos by a rule
+# committed before they are scored (benchmarks/apex_val_sweep.py), with the frame-rate bar measured on this machine.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+if [[ ${1:-} == -h || ${1:-} == --help ]]; then
+  sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'
+  exit 0
+fi
+
+if [[ ${1:-} == --prepare ]]; then
+  PY=.venv/bin/python
+  [[ -f data/pushing/train/DONE && -f data/pushing/val/DONE ]] || {
+    echo "data/pushing/{train,val} incomplete: generate them first (scripts/reproduce_models.sh apex's counts)"; exit 1; }
+  rm -rf devpack
+  $PY -m apex_tracker.pack data/pushing --out devpack/tmp_train --splits train --quality 90 --max-mib 46
+  $PY -m apex_tracker.pack data/pushing --out devpack/tmp_val --splits val --limit 20 --quality 90 --max-mib 2
+  mv devpack/tmp_train/train devpack/train && mv devpack/tmp_val/val devpack/val
+  cat devpack/tmp_train/meta.json devpack/tmp_val/meta.json > devpack/meta.txt && rm -rf devpack/tmp_train devpack/tmp_val
+  rm -rf .whl && mkdir -p .whl
+  .venv/bin/pip download -q --no-deps --only-binary=:all: motmetrics==1.4.0 xmltodict==1.1.1 -d .whl
+  du -sh devpack .whl
+  echo "travels: $(git ls-files -z | xargs -0 du -cb | tail -n1 | cut -f1) bytes tracked + devpack + .whl (limit 64 MiB)"
+  exit 0
+fi
+
+DEVICE=${DEVICE:-cuda}
+MINUTES=${MINUTES:-3.5}   # per stage: 2 stages + start-up and validations fit a 590 s call
+OUT=${OUT:?OUT must name the folder the results go to (the device tool sets it)}
+WORK=${WORK:-/tmp/apex_device_runs}
+PY=${PY:-python3}
+DATA=${DATA:-devpack}
+
+if [[ -d .whl ]] && ls .whl/*.whl >/dev/null 2>&1; then
+  $PY -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/apex_site .whl/*.whl
+  export PYTHONPATH=/tmp/apex_site:${PYTHONPATH:-}
+fi
+export PYTHONPATH=src/apex_tracker:src/workcell:${PYTHONPATH:-}
+export PYTHONUNBUFFERED=1
+command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv || true
+$PY -c "import torch, motmetrics, sklearn, apex_tracker.train as t; print('torch', torch.__version__, 'cuda', torch.cuda.is_available()); print('device', t.resolve_device('$DEVICE'))"
+[[ -f $DATA/train/DONE ]] || { echo "$DATA/train is not a complete pack (scripts/device_train_apex.sh --prepare)"; exit 1; }
+
+# name | stage-1 overrides (the cpu preset's recipe otherwise) | batch. Stage 2 adds the shipped fine-tune's switches.
+RUNS=(
+  "r64|--set batch_size=16"                             # the shipped architecture and recipe, 4x the batch
+  "r64g8|--set batch_size=16 --set grid=8"              # discovery cells of 8 model pixels (16 at 128): the small objects next to the gripper
+  "r128|--set batch_size=16 --set image_size=128"       # the thesis's resolution, the shipped architecture otherwise
+)
+STAGE2=(--set prop_residual=true --set prop_keep_by_mass=true --set max_objects=8 --set max_scale=0.3 --set inclusive_kl=true)
+TRAIN_VIDEOS=${TRAIN_VIDEOS:-800}  # the dry run reads fewer
+COMMON=(--config cpu --data "$DATA" --device "$DEVICE" --max-minutes "$MINUTES" --iterations 100000 --quiet
+        --train-videos "$TRAIN_VIDEOS" --set val_every=1000 --set threads=4)
+
+rm -rf "$WORK" && mkdir -p "$WORK"
+# smoke first (a few iterations of each), so that a broken run costs seconds, not the lease
+for spec in "${RUNS[@]}"; do
+  name=${spec%%|*}; read -r -a over <<< "${spec#*|}"
+  $PY -m apex_tracker.train "${COMMON[@]}" "${over[@]}" --out "$WORK/smoke_$name" --iterations 3 --train-videos 8 --set val_every=3 --set val_videos=1 \
+    > "$WORK/smoke_$name.txt" 2>&1 || { cat "$WORK/smoke_$name.txt"; exit 1; }
+done
+first=${RUNS[0]%%|*}; read -r -a over <<< "${RUNS[0]#*|}"
+$PY -m apex_tracker.train "${COMMON[@]}" "${over[@]}" "${STAGE2[@]}" --init "$WORK/smoke_$first/best.pt" --out "$WORK/smoke2_$first" \
+  --iterations 3 --train-videos 8 --set val_every=3 --set val_videos=1 > "$WORK/smoke2_$first.txt" 2>&1 || { cat "$WORK/smoke2_$first.txt"; exit 1; }
+echo "smoke: all runs start (stage 2 of $first too)"
+
+recipe() {  # name, stage-1 overrides...
+  local name=$1; shift
+  $PY -m apex_tracker.train "${COMMON[@]}" "$@" --out "$WORK/$name/stage1" > "$WORK/$name/stage1.txt" 2>&1
+  $PY -m apex_tracker.train "${COMMON[@]}" "$@" "${STAGE2[@]}" --init "$WORK/$name/stage1/best.pt" \
+    --out "$WORK/$name/stage2" > "$WORK/$name/stage2.txt" 2>&1
+}
+pids=()
+for spec in "${RUNS[@]}"; do
+  name=${spec%%|*}; read -r -a over <<< "${spec#*|}"
+  mkdir -p "$WORK/$name"
+  recipe "$name" "${over[@]}" &
+  pids+=($!)
+done
+status=0
+for p in "${pids[@]}"; do wait "$p" || status=1; done
+
+for spec in "${RUNS[@]}"; do
+  name=${spec%%|*}
+  mkdir -p "$OUT/$name"
+  for s in stage1 stage2; do
+    tail -n 3 "$WORK/$name/$s.txt" | sed "s/^/$name $s: /" || true
+    cat "$WORK/$name/$s/log.jsonl" >> "$OUT/$name/log.jsonl" 2>/dev/null || true
+  done
+  cp "$WORK/$name/stage2/best.pt" "$OUT/$name/model.pt" 2>/dev/null || echo "$name: no stage-2 checkpoint"
+done
+exit $status
