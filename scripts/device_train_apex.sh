@@ -4,19 +4,20 @@
 #   scripts/device_train_apex.sh --prepare     # here, on the CPU machine: data/pushing -> devpack/ (WebP, < 48 MiB),
 #                                              # the wheels the device image lacks -> .whl/ (both git-ignored)
 #   device tool: run(command="bash scripts/device_train_apex.sh", carry=["devpack", ".whl"], timeout_s=590)
-#   DEVICE=cpu MINUTES=0.2 OUT=/tmp/dry bash scripts/device_train_apex.sh   # dry run of the same steps on the CPU
+#   DEVICE=cpu MINUTES=0.3 TRAIN_VIDEOS=40 DEADLINE=99999 OUT=/tmp/dry bash scripts/device_train_apex.sh  # dry run on the CPU
 #
 # On the device machine (python3 with torch, numpy, scipy, scikit-learn, pandas, pillow, tqdm; no package index)
 # it trains three variants of the shipped two-stage recipe AT ONCE on the one GPU (RUNS below), each stage for
-# MINUTES of wall time, with the training's own validation on the packed val videos, and writes under $OUT (what
-# the tool brings back: at most 8 files, two folders down) per run: model.pt (stage 2's best.pt) and log.jsonl
-# (stage 1's log, then stage 2's). Choosing among them is done afterwards, here, on the 40 npz val videos by a rule
-# committed before they are scored (benchmarks/apex_val_sweep.py), with the frame-rate bar measured on this machine.
+# MINUTES of wall time (whatever still runs at DEADLINE seconds is stopped), with the training's own validation on
+# the packed val videos, and writes under $OUT (what the tool brings back: at most 8 files, two folders down) per
+# run: model.pt (stage 2's best.pt; stage1.pt where stage 2 left none) and log.jsonl (stage 1's log, then stage 2's).
+# Choosing among them is done afterwards, here, on the 40 npz val videos by a rule committed before they are scored
+# (benchmarks/apex_val_sweep.py --rule device1), with the frame-rate bar measured on this machine.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 if [[ ${1:-} == -h || ${1:-} == --help ]]; then
-  sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'
+  sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'
   exit 0
 fi
 
@@ -37,7 +38,8 @@ if [[ ${1:-} == --prepare ]]; then
 fi
 
 DEVICE=${DEVICE:-cuda}
-MINUTES=${MINUTES:-3.5}   # per stage: 2 stages + start-up and validations fit a 590 s call
+MINUTES=${MINUTES:-3.25}  # per stage: 2 stages + start-up, smoke and validations fit a 590 s call
+DEADLINE=${DEADLINE:-550} # seconds after the start: every training still running then is stopped, and what exists is copied
 OUT=${OUT:?OUT must name the folder the results go to (the device tool sets it)}
 WORK=${WORK:-/tmp/apex_device_runs}
 PY=${PY:-python3}
@@ -62,7 +64,7 @@ RUNS=(
 STAGE2=(--set prop_residual=true --set prop_keep_by_mass=true --set max_objects=8 --set max_scale=0.3 --set inclusive_kl=true)
 TRAIN_VIDEOS=${TRAIN_VIDEOS:-800}  # the dry run reads fewer
 COMMON=(--config cpu --data "$DATA" --device "$DEVICE" --max-minutes "$MINUTES" --iterations 100000 --quiet
-        --train-videos "$TRAIN_VIDEOS" --set val_every=1000 --set threads=4)
+        --train-videos "$TRAIN_VIDEOS" --set val_every=1500 --set threads=4)
 
 rm -rf "$WORK" && mkdir -p "$WORK"
 # smoke first (a few iterations of each), so that a broken run costs seconds, not the lease
@@ -76,10 +78,12 @@ $PY -m apex_tracker.train "${COMMON[@]}" "${over[@]}" "${STAGE2[@]}" --init "$WO
   --iterations 3 --train-videos 8 --set val_every=3 --set val_videos=1 > "$WORK/smoke2_$first.txt" 2>&1 || { cat "$WORK/smoke2_$first.txt"; exit 1; }
 echo "smoke: all runs start (stage 2 of $first too)"
 
+left() { echo $((DEADLINE - SECONDS > 1 ? DEADLINE - SECONDS : 1)); }
 recipe() {  # name, stage-1 overrides...
   local name=$1; shift
-  $PY -m apex_tracker.train "${COMMON[@]}" "$@" --out "$WORK/$name/stage1" > "$WORK/$name/stage1.txt" 2>&1
-  $PY -m apex_tracker.train "${COMMON[@]}" "$@" "${STAGE2[@]}" --init "$WORK/$name/stage1/best.pt" \
+  timeout "$(left)" $PY -m apex_tracker.train "${COMMON[@]}" "$@" --out "$WORK/$name/stage1" > "$WORK/$name/stage1.txt" 2>&1 || true
+  [[ -f $WORK/$name/stage1/best.pt ]] || { echo "$name: stage 1 left no checkpoint"; return 1; }
+  timeout "$(left)" $PY -m apex_tracker.train "${COMMON[@]}" "$@" "${STAGE2[@]}" --init "$WORK/$name/stage1/best.pt" \
     --out "$WORK/$name/stage2" > "$WORK/$name/stage2.txt" 2>&1
 }
 pids=()
@@ -96,9 +100,11 @@ for spec in "${RUNS[@]}"; do
   name=${spec%%|*}
   mkdir -p "$OUT/$name"
   for s in stage1 stage2; do
-    tail -n 3 "$WORK/$name/$s.txt" | sed "s/^/$name $s: /" || true
+    [[ -f $WORK/$name/$s.txt ]] && tail -n 3 "$WORK/$name/$s.txt" | sed "s/^/$name $s: /"
     cat "$WORK/$name/$s/log.jsonl" >> "$OUT/$name/log.jsonl" 2>/dev/null || true
   done
-  cp "$WORK/$name/stage2/best.pt" "$OUT/$name/model.pt" 2>/dev/null || echo "$name: no stage-2 checkpoint"
+  if [[ -f $WORK/$name/stage2/best.pt ]]; then cp "$WORK/$name/stage2/best.pt" "$OUT/$name/model.pt"
+  elif [[ -f $WORK/$name/stage1/best.pt ]]; then cp "$WORK/$name/stage1/best.pt" "$OUT/$name/stage1.pt"; echo "$name: stage 1 only"
+  else echo "$name: no checkpoint"; fi
 done
 exit $status
