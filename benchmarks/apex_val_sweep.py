@@ -20,6 +20,8 @@
     .venv/bin/python benchmarks/apex_val_sweep.py --rule device1 \
         --checkpoints runs/device/r64/model.pt,runs/device/r64g8/model.pt,runs/device/r128/model.pt \
         --out benchmarks/results/apex_val_select_device1
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session12 --checkpoints runs/apex_s12/best.pt \
+        --out benchmarks/results/apex_val_select_session12
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -133,6 +135,14 @@ MOTA at most 5 lower, arm rate >= 0.8, at most 1 ID switch per video) is chosen,
 bar on this machine (`workcell bench apex --checkpoint C --threads 1 --frames 600`, median of three runs >= 20 fps);
 if it does not, the next such row is taken, and if none is left the shipped model stays. The test split is then
 run once with the choice.
+
+`--rule session12` (fixed in session 12 before the run was trained): longer training clips, toward the thesis's
+full 20-frame sequences (our deviation: 5-frame clips). The shipped stage 2 (session 10c's recipe and command from
+the session-3 stage-1 weights: P = 8, `max_scale` 0.3, inclusive KL, one thread, seed 0, `--stop-at 3871`) with
+10-frame clips of batch 2 (`--set seq_len=10 --set batch_size=2`: the same frames per iteration, so about the
+same time) instead of 5-frame clips of batch 4. Candidates and choice as `--rule session10c` (score at least 0.01
+above `shipped:as_is`, MOTA at most 5 lower, arm rate >= 0.8, at most 1 ID switch per video); the test split is then
+run once with it, and the frame-rate bar is unchanged (same architecture and inference options).
 """
 
 from __future__ import annotations
@@ -174,7 +184,7 @@ SESSION11C = ("as_is", "sigma0.5", "sigma0.7", "sigma1.4")  # --rule session11c
 # the rules that score new checkpoints (--checkpoints) against the shipped model: the settings each is read with;
 # session11b and session11d were declared but never scored (module docstring), so they have no command
 CHECKPOINT_RULES = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11e": SESSION10C,
-                    "session11f": SESSION10C, "device1": SESSION10C}
+                    "session11f": SESSION10C, "device1": SESSION10C, "session12": SESSION10C}
 MARGIN, MOTA_DROP, WORSE = 0.01, 5.0, 0.005  # --rule session10 / session10b
 COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
@@ -237,10 +247,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
     p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b", "session10c",
-                                          "session11", "session11c", "session11e", "session11f", "device1"), default="session5",
+                                          "session11", "session11c", "session11e", "session11f", "device1", "session12"), default="session5",
                    help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
                         "session8 / session8b: the label readout of one --checkpoint; session10: its resolution")
-    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11e / session11f / device1: comma-separated new checkpoints (run dir names label them)")
+    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11e / session11f / device1 / session12: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
     import torch
@@ -285,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
         rows[row]["score"] = score(rows[row])
     chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b,
               "session10c": choose_with_margin, "session11": lambda rows: choose_with_margin(rows, "as_is"),
-              "session11c": lambda rows: choose_with_margin(rows, "as_is"), "session11e": choose_with_margin, "device1": choose_with_margin,
+              "session11c": lambda rows: choose_with_margin(rows, "as_is"), "session11e": choose_with_margin, "device1": choose_with_margin, "session12": choose_with_margin,
               "session11f": lambda rows: "shipped:as_is"}.get(args.rule, choose_session6)(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -303,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += ["", f"Rule ({args.rule}): the highest-scoring of {', '.join(f'`{n}`' for n in sets[args.rule][1:])} only if its score is at least {MARGIN} above "
                   f"`as_is`'s, its MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, "
                   f"else `as_is` -> **{chosen}**."]
-    elif args.rule in ("session10c", "session11e", "device1"):
+    elif args.rule in ("session10c", "session11e", "device1", "session12"):
         lines += ["", f"Rule ({args.rule}): a new checkpoint only if its score is at least {MARGIN} above `shipped:as_is`'s, its "
                   f"MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video -> **{chosen}**."]
     elif args.rule == "session11f":
