@@ -56,3 +56,22 @@ def test_object_error_rows():
     assert r["pixels"] == 16 and r["side"] == 4 and r["labels"] == 2
     assert r["main_share"] == 12 / 16 and r["second_share"] == 4 / 16 and r["bg_share"] == 0.0
     assert r["matched"] == 1.0 and r["main_on_arm"] == 0.0 and r["second_on_arm"] == 8 / 16
+
+
+def test_arm_extent_measures_the_arm_box(tmp_path):
+    """An arm 2 pixels wide and 12 high in frame 0 (24 pixels), too small to count in frame 1 (4 pixels)."""
+    robot = np.zeros((2, 16, 16), bool)
+    robot[0, 2:14, 6:8] = True
+    robot[1, 0:2, 0:2] = True
+    split = tmp_path / "val"
+    split.mkdir()
+    np.savez(split / "video_0.npz", rgb=np.zeros((2, 16, 16, 3), np.uint8), mask=np.zeros((2, 16, 16), np.uint16), robot_mask=robot)
+    out = tmp_path / "arm"
+    assert _module("apex_arm_extent").main(["--data", str(tmp_path), "--split", "val", "--every", "1", "--out", str(out)]) == 0
+    import json
+
+    res = json.loads(out.with_suffix(".json").read_text())
+    assert res["frames"] == 1 and res["image_side"] == 16
+    assert res["width_median"] == 2.0 and res["height_median"] == 12.0 and res["pixels_median"] == 24.0
+    assert res["share_larger_than_0.3"] == 1.0 and res["share_larger_than_0.5"] == 1.0  # 12 > 4.8 and > 8
+    assert "| 1 | 1 | 16 |" in out.with_suffix(".md").read_text()
