@@ -26,10 +26,8 @@ if [[ ${1:-} == --prepare ]]; then
   [[ -f data/pushing/train/DONE && -f data/pushing/val/DONE ]] || {
     echo "data/pushing/{train,val} incomplete: generate them first (scripts/reproduce_models.sh apex's counts)"; exit 1; }
   rm -rf devpack
-  $PY -m apex_tracker.pack data/pushing --out devpack/tmp_train --splits train --quality 90 --max-mib 46
-  $PY -m apex_tracker.pack data/pushing --out devpack/tmp_val --splits val --limit 20 --quality 90 --max-mib 2
-  mv devpack/tmp_train/train devpack/train && mv devpack/tmp_val/val devpack/val
-  cat devpack/tmp_train/meta.json devpack/tmp_val/meta.json > devpack/meta.txt && rm -rf devpack/tmp_train devpack/tmp_val
+  $PY -m apex_tracker.pack data/pushing --out devpack --splits train --quality 90 --max-mib 46
+  $PY -m apex_tracker.pack data/pushing --out devpack --splits val --limit 20 --quality 90 --max-mib 48  # the total
   rm -rf .whl && mkdir -p .whl
   .venv/bin/pip download -q --no-deps --only-binary=:all: motmetrics==1.4.0 xmltodict==1.1.1 -d .whl
   du -sh devpack .whl

@@ -99,6 +99,12 @@ def test_pack_roundtrip_keeps_labels_and_is_close(tmp_path):
     # too large for the device tool -> a clear failure, nothing half-claimed
     assert pack_main([str(tmp_path / "data"), "--out", str(tmp_path / "pack2"), "--splits", "val", "--quiet",
                       "--max-mib", "0.0001"]) == 1
+    # a second split packed into the same pack keeps the first one's record; another quality is refused
+    _write_split(tmp_path / "data" / "test", [5])
+    assert pack_main([str(tmp_path / "data"), "--out", str(tmp_path / "pack"), "--splits", "test", "--quiet"]) == 0
+    assert set(json.loads((tmp_path / "pack" / "meta.json").read_text())["splits"]) == {"val", "test"}
+    with pytest.raises(SystemExit, match="quality 90"):
+        pack_main([str(tmp_path / "data"), "--out", str(tmp_path / "pack"), "--splits", "test", "--quiet", "--quality", "80"])
     with pytest.raises(DatasetError, match="no video"):
         pack_main([str(tmp_path / "data"), "--out", str(tmp_path / "pack3"), "--splits", "train", "--quiet"])
 

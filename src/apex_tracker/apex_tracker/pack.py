@@ -87,16 +87,23 @@ def main(argv: list[str] | None = None) -> int:
                    help="fail if the pack is larger than this (default 48: the device tool's 64 MiB minus the repository)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
     if not 1 <= args.quality <= 100:
         raise SystemExit("--quality must be in 1..100")
+    meta_path = args.out / "meta.json"
     meta: dict = {"format": "rgb as lossy WebP frames (apex_tracker.pack)", "quality": args.quality,
                   "source": str(args.data), "splits": {}}
+    if meta_path.exists():  # another split packed before into the same pack: keep its record
+        old = json.loads(meta_path.read_text())
+        if old.get("quality") != args.quality:
+            raise SystemExit(f"{args.out} holds a pack of quality {old.get('quality')}, not {args.quality}: use another --out")
+        meta["splits"] = old.get("splits", {})
     for split in [s for s in args.splits.split(",") if s]:
         meta["splits"][split] = pack_split(args.data / split, args.out / split, args.quality, args.limit, args.quiet)
         print(f"{split}: {json.dumps(meta['splits'][split])}")
     total = sum(s["bytes"] for s in meta["splits"].values())
     meta["total_mib"] = total / 2**20
-    (args.out / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+    meta_path.write_text(json.dumps(meta, indent=2) + "\n")
     print(f"pack: {total / 2**20:.1f} MiB in {args.out}")
     if total / 2**20 > args.max_mib:
         print(f"error: the pack is larger than --max-mib {args.max_mib}")
