@@ -119,6 +119,8 @@ def test_train_module_entry_point_trains_on_a_pack(tmp_path, capsys):
     assert rc == 0 and (out / "best.pt").exists()
     ck = torch.load(out / "best.pt", weights_only=True)
     assert all(v.device.type == "cpu" for v in ck["state_dict"].values())
+    last = torch.load(out / "last.pt", weights_only=True)
+    assert last["iteration"] == 3 and all(v.device.type == "cpu" for v in last["state_dict"].values())
     assert any('"val"' in line for line in (out / "log.jsonl").read_text().splitlines())
     r = subprocess.run([sys.executable, "-m", "apex_tracker.train", "--help"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "--device" in r.stdout and "--train-videos" in r.stdout

@@ -22,11 +22,15 @@ INT_FIELDS = ("readout_size", "max_objects")
 BOOL_FIELDS = ("readout_local",)
 
 
+def cpu_state_dict(model: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """The model's weights as CPU tensors, whatever its device (what every checkpoint file holds)."""
+    return {k: v.detach().cpu() for k, v in model.state_dict().items()}
+
+
 def save_model(model: Apex, path: Path | str, extra: dict | None = None) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}  # CPU tensors, whatever the model's device
-    payload = {"config": model.cfg.to_dict(), "state_dict": state, **(extra or {})}
+    payload = {"config": model.cfg.to_dict(), "state_dict": cpu_state_dict(model), **(extra or {})}
     tmp = path.with_suffix(path.suffix + ".tmp")
     torch.save(payload, tmp)
     tmp.replace(path)

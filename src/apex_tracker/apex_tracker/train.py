@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from apex_tracker.checkpoint import save_model
+from apex_tracker.checkpoint import cpu_state_dict, save_model
 from apex_tracker.config import ABLATIONS, PRESETS, ApexConfig, get_preset
 from apex_tracker.data import Video, VideoFolder, sample_clips, synthetic_video
 from apex_tracker.evaluate import score_videos
@@ -55,7 +55,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--device", default="cpu",
                    help="torch device to train on: cpu (default), cuda, cuda:N, or auto (cuda when one is there); "
-                        "checkpoints are written with CPU tensors either way")
+                        "the weights in best.pt and last.pt are CPU tensors either way")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -133,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
     # --- model ------------------------------------------------------------------------------
     model = Apex(cfg)
     it, best, elapsed = 0, -float("inf"), 0.0
-    pending_optim: dict | None = None  # the optimiser state of --resume, loaded once the model is on its device
+    resumed: dict | None = None  # the --resume checkpoint: its optimiser state is loaded once the model is on its device
     last = out / "last.pt"
     if args.resume and last.exists():
         ck = torch.load(last, map_location="cpu", weights_only=True)
@@ -141,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         if mismatch:
             raise CheckpointError(f"{last}: trained with another config (differs in {mismatch}); resume with the same preset and overrides")
         model.load_state_dict(ck["state_dict"])
-        pending_optim = ck["optim"]
+        resumed = ck
         it, best, elapsed = int(ck["iteration"]), float(ck["best"]), float(ck["elapsed"])
         torch.set_rng_state(ck["torch_rng"])
         rng = np.random.default_rng([cfg.seed, it])
@@ -170,16 +170,16 @@ def run(args: argparse.Namespace) -> int:
     if device.type != "cpu":
         print(f"training on {device} ({torch.cuda.get_device_name(device)})")
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    if pending_optim is not None:
-        opt.load_state_dict(pending_optim)  # Adam's moments follow the parameters' device
-        if device.type == "cuda" and "cuda_rng" in ck:
-            torch.cuda.set_rng_state(ck["cuda_rng"], device)
+    if resumed is not None:
+        opt.load_state_dict(resumed["optim"])  # Adam's moments follow the parameters' device
+        if device.type == "cuda" and "cuda_rng" in resumed:
+            torch.cuda.set_rng_state(resumed["cuda_rng"], device)
 
     def checkpoint() -> None:
         torch.save(
             {
                 "config": cfg.to_dict(),
-                "state_dict": model.state_dict(),
+                "state_dict": cpu_state_dict(model),
                 "optim": opt.state_dict(),
                 "iteration": it,
                 "best": best,
