@@ -22,6 +22,8 @@
         --out benchmarks/results/apex_val_select_device1
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session12 --checkpoints runs/apex_s12/best.pt \
         --out benchmarks/results/apex_val_select_session12
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session13 --checkpoints runs/apex_s13/best.pt \
+        --out benchmarks/results/apex_val_select_session13
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -143,6 +145,16 @@ the session-3 stage-1 weights: P = 8, `max_scale` 0.3, inclusive KL, one thread,
 same time) instead of 5-frame clips of batch 4. Candidates and choice as `--rule session10c` (score at least 0.01
 above `shipped:as_is`, MOTA at most 5 lower, arm rate >= 0.8, at most 1 ID switch per video); the test split is then
 run once with it, and the frame-rate bar is unchanged (same architecture and inference options).
+
+`--rule session13` (fixed in session 13 before the run was trained): more iterations in the same time. The shipped
+stage 2 (session 10c's recipe from the session-3 stage-1 weights: P = 8, `max_scale` 0.3, inclusive KL, seed 0)
+on both cores of the otherwise idle machine (`--threads 2`; a training step of it measured at 0.41 s against 0.58 s
+on one thread, 10 steps each after 3 of warm-up) for the wall time the shipped stage 2 took, 55 min
+(`--iterations 10000 --max-minutes 55`), so about 1.4x its 3,871 iterations; two threads do other arithmetic than
+one, so this is also another draw of the run. Candidates and choice as `--rule session10c` (its best.pt with the
+shipped inference options; score at least 0.01 above `shipped:as_is`, MOTA at most 5 lower, arm rate >= 0.8, at
+most 1 ID switch per video); the test split is then run once with it, and the frame-rate bar is unchanged (same
+architecture and inference options). Stage 1 (60 min) + this stage stays within the issue's 2 h.
 """
 
 from __future__ import annotations
@@ -184,7 +196,8 @@ SESSION11C = ("as_is", "sigma0.5", "sigma0.7", "sigma1.4")  # --rule session11c
 # the rules that score new checkpoints (--checkpoints) against the shipped model: the settings each is read with;
 # session11b and session11d were declared but never scored (module docstring), so they have no command
 CHECKPOINT_RULES = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11e": SESSION10C,
-                    "session11f": SESSION10C, "device1": SESSION10C, "session12": SESSION10C}
+                    "session11f": SESSION10C, "device1": SESSION10C, "session12": SESSION10C,
+                    "session13": SESSION10C}
 MARGIN, MOTA_DROP, WORSE = 0.01, 5.0, 0.005  # --rule session10 / session10b
 COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
@@ -247,10 +260,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
     p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b", "session10c",
-                                          "session11", "session11c", "session11e", "session11f", "device1", "session12"), default="session5",
+                                          "session11", "session11c", "session11e", "session11f", "device1", "session12", "session13"),
+                   default="session5",
                    help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
                         "session8 / session8b: the label readout of one --checkpoint; session10: its resolution")
-    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11e / session11f / device1 / session12: comma-separated new checkpoints (run dir names label them)")
+    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11e / session11f / device1 / session12 / session13: comma-separated new checkpoints (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
     import torch
@@ -296,6 +310,7 @@ def main(argv: list[str] | None = None) -> int:
     chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b,
               "session10c": choose_with_margin, "session11": lambda rows: choose_with_margin(rows, "as_is"),
               "session11c": lambda rows: choose_with_margin(rows, "as_is"), "session11e": choose_with_margin, "device1": choose_with_margin, "session12": choose_with_margin,
+              "session13": choose_with_margin,
               "session11f": lambda rows: "shipped:as_is"}.get(args.rule, choose_session6)(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -313,7 +328,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += ["", f"Rule ({args.rule}): the highest-scoring of {', '.join(f'`{n}`' for n in sets[args.rule][1:])} only if its score is at least {MARGIN} above "
                   f"`as_is`'s, its MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, "
                   f"else `as_is` -> **{chosen}**."]
-    elif args.rule in ("session10c", "session11e", "device1", "session12"):
+    elif args.rule in ("session10c", "session11e", "device1", "session12", "session13"):
         lines += ["", f"Rule ({args.rule}): a new checkpoint only if its score is at least {MARGIN} above `shipped:as_is`'s, its "
                   f"MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video -> **{chosen}**."]
     elif args.rule == "session11f":
