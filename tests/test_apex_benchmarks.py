@@ -58,6 +58,24 @@ def test_object_error_rows():
     assert r["matched"] == 1.0 and r["main_on_arm"] == 0.0 and r["second_on_arm"] == 8 / 16
 
 
+def test_one_object_frame_rows():
+    mod = _module("apex_object_errors")
+    mask = np.zeros((8, 8), np.int64)
+    mask[1:6, 1:6] = 3  # 25 pixels, 9 of them inside (not on the one-pixel border)
+    pred = np.full((8, 8), 5, np.int64)
+    pred[1, 1:6] = 0  # 5 border pixels labelled background
+    pred[3, 3] = 6  # one inner pixel with another label
+    r = mod.one_object_row(mask, pred)
+    assert r == {"pixels": 25.0, "off": 6.0, "off_bg": 5.0, "off_inside": 1.0}
+    two = mask.copy()
+    two[7, 7] = 4
+    assert mod.one_object_row(two, pred) is None  # only frames with exactly one object
+    clean = mod.one_object_row(mask, np.full((8, 8), 5, np.int64))
+    s = mod.summarise_one_object([r, clean])
+    assert s["frames"] == 2 and s["one_label"] == 0.5 and s["off_median"] == 6.0
+    assert s["off_bg_share"] == 5 / 6 and s["off_inside_share"] == 1 / 6 and s["off_at_most_3"] == 0.0
+
+
 def test_arm_extent_measures_the_arm_box(tmp_path):
     """An arm 2 pixels wide and 12 high in frame 0 (24 pixels), too small to count in frame 1 (4 pixels)."""
     robot = np.zeros((2, 16, 16), bool)
