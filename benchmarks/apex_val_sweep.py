@@ -162,7 +162,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 REPO = Path(__file__).resolve().parents[1]
 TRAIN = {"pres_threshold": 0.5, "filter_min_mass": 4.0}  # the setting the shipped model was trained with
@@ -184,20 +186,6 @@ SETTINGS: dict[str, dict[str, float | str]] = {
     "slots12": {"max_objects": 12},
     **{f"sigma{k}": {"readout_sigma_scale": k} for k in (0.5, 0.7, 1.4)},  # the 128x128 read's temperature (11c)
 }
-SESSION8 = ("as_is", "posterior", "posterior_pres0.5")  # settings of the shipped model under --rule session8
-SESSION8B = ("posterior", "posterior_filter", "posterior_filter_pres0.5")  # --rule session8b
-SESSION6 = ("train", "pres0.7")  # settings of each new checkpoint under --rule session6
-SESSION9 = ("posterior_pres0.7", "posterior_pres0.5")  # settings of each new checkpoint under --rule session9
-SESSION10 = ("as_is", "readout128")  # settings of the shipped model under --rule session10
-SESSION10B = ("as_is", "readout128_local")  # --rule session10b
-SESSION10C = ("shipped_read",)  # settings of each new checkpoint under --rule session10c (and session11e / 11f)
-SESSION11 = ("as_is", "slots10", "slots12")  # settings of the shipped model under --rule session11
-SESSION11C = ("as_is", "sigma0.5", "sigma0.7", "sigma1.4")  # --rule session11c
-# the rules that score new checkpoints (--checkpoints) against the shipped model: the settings each is read with;
-# session11b and session11d were declared but never scored (module docstring), so they have no command
-CHECKPOINT_RULES = {"session6": SESSION6, "session9": SESSION9, "session10c": SESSION10C, "session11e": SESSION10C,
-                    "session11f": SESSION10C, "device1": SESSION10C, "session12": SESSION10C,
-                    "session13": SESSION10C}
 MARGIN, MOTA_DROP, WORSE = 0.01, 5.0, 0.005  # --rule session10 / session10b
 COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
         ("mot_id_switches_per_video", "ID sw./video"), ("mot_matches", "Match %"), ("mot_misses", "Miss %"),
@@ -252,6 +240,64 @@ def choose_session10b(rows: dict[str, dict]) -> str:
     return "readout128_local" if ok else "as_is"
 
 
+def _margin_text(rule: str, chosen: str | None) -> str:
+    return (f"Rule ({rule}): a new checkpoint only if its score is at least {MARGIN} above `shipped:as_is`'s, its "
+            f"MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video -> **{chosen}**.")
+
+
+def _best_of_text(rule: str, chosen: str | None) -> str:
+    others = ", ".join(f"`{n}`" for n in RULES[rule].settings[1:])
+    return (f"Rule ({rule}): the highest-scoring of {others} only if its score is at least {MARGIN} above "
+            f"`as_is`'s, its MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, "
+            f"else `as_is` -> **{chosen}**.")
+
+
+def _highest_text(rule: str, chosen: str | None) -> str:
+    return (f"Rule ({rule}): the highest score (mean of ARI-FG, MSC-FG, ARI) among the rows with arm rate >= {ARM} "
+            f"and at most 1 ID switch per video -> **{chosen}**.")
+
+
+class Rule(NamedTuple):
+    """One selection rule (module docstring): which rows it scores and how it chooses among them.
+
+    ``kind``: "checkpoints" scores ``shipped:as_is`` and every ``--checkpoints`` entry read with each of ``settings``;
+    "settings" scores ``settings`` of the one ``--checkpoint``; "sweep" (session 5) the ``--settings`` asked for."""
+
+    kind: str
+    settings: tuple[str, ...]
+    choose: Callable[[dict[str, dict]], str | None]
+    text: Callable[[str, str | None], str]
+
+
+SESSION5 = tuple(n for n in SETTINGS if n == "train" or n.startswith(("mass", "pres")))  # --settings all (session 5)
+SHIPPED_READ = ("shipped_read",)  # each new checkpoint read with the shipped inference options (session 10c on)
+# session11b and session11d were declared but never scored (module docstring), so they have no entry
+RULES: dict[str, Rule] = {
+    "session5": Rule("sweep", SESSION5, choose, lambda r, c: f"Rule: fewest ID switches per video with arm rate >= {ARM} and "
+                     f"ARI-FG, MSC-FG, ARI each at most {DROP} below `train` -> **{c}**."),
+    "session6": Rule("checkpoints", ("train", "pres0.7"), choose_session6, _highest_text),
+    "session8": Rule("settings", ("as_is", "posterior", "posterior_pres0.5"), choose_session6, _highest_text),
+    "session8b": Rule("settings", ("posterior", "posterior_filter", "posterior_filter_pres0.5"), choose_session6, _highest_text),
+    "session9": Rule("checkpoints", ("posterior_pres0.7", "posterior_pres0.5"), choose_session6, _highest_text),
+    "session10": Rule("settings", ("as_is", "readout128"), choose_session10, lambda r, c: (
+        f"Rule (session10): `readout128` if its score is at least {MARGIN} above `as_is`'s, its MOTA at most "
+        f"{MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, else `as_is` -> **{c}**.")),
+    "session10b": Rule("settings", ("as_is", "readout128_local"), choose_session10b, lambda r, c: (
+        f"Rule (session10b): `readout128_local` unless its score is more than {WORSE} below `as_is`'s, its MOTA "
+        f"more than {MOTA_DROP:g} below, arm rate < {ARM} or more than 1 ID switch per video -> **{c}**.")),
+    "session10c": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
+    "session11": Rule("settings", ("as_is", "slots10", "slots12"), lambda rows: choose_with_margin(rows, "as_is"), _best_of_text),
+    "session11c": Rule("settings", ("as_is", "sigma0.5", "sigma0.7", "sigma1.4"), lambda rows: choose_with_margin(rows, "as_is"),
+                       _best_of_text),
+    "session11e": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
+    "session11f": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
+        "Rule (session11f): a measurement of the spread between seeds; nothing is chosen, the shipped model stays.")),
+    "device1": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
+    "session12": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
+    "session13": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", default=str(REPO / "models" / "apex_cpu" / "model.pt"))
@@ -259,12 +305,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", default="val", help="val (default); choosing settings on test is not clean practice")
     p.add_argument("--settings", default="all", help=f"comma-separated names, or 'all': {', '.join(SETTINGS)}")
     p.add_argument("--limit", type=int, default=None, help="first N videos only")
-    p.add_argument("--rule", choices=("session5", "session6", "session8", "session8b", "session9", "session10", "session10b", "session10c",
-                                          "session11", "session11c", "session11e", "session11f", "device1", "session12", "session13"),
-                   default="session5",
-                   help="session5: settings of one --checkpoint; session6 / session9: --checkpoints against the shipped model; "
-                        "session8 / session8b: the label readout of one --checkpoint; session10: its resolution")
-    p.add_argument("--checkpoints", default="", help="--rule session6 / session9 / session10c / session11e / session11f / device1 / session12 / session13: comma-separated new checkpoints (run dir names label them)")
+    p.add_argument("--rule", choices=tuple(RULES), default="session5",
+                   help="session5: settings of one --checkpoint; session8 / 8b / 10 / 10b / 11 / 11c: fixed settings of it; "
+                        "the others: --checkpoints against the shipped model (module docstring)")
+    p.add_argument("--checkpoints", default="", help="rules that score new checkpoints: comma-separated paths (run dir names label them)")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "apex_val_sweep"))
     args = p.parse_args(argv)
     import torch
@@ -276,20 +320,18 @@ def main(argv: list[str] | None = None) -> int:
     from workcell.paths import repo_relative as shown
 
     torch.set_num_threads(1)
-    if args.rule in CHECKPOINT_RULES:
+    rule = RULES[args.rule]
+    if rule.kind == "checkpoints":
         cks = [c.strip() for c in args.checkpoints.split(",") if c.strip()]
         if not cks:
             print(f"error: --rule {args.rule} needs --checkpoints", file=sys.stderr)
             return 2
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
-        per = CHECKPOINT_RULES[args.rule]
-        jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in per]
-    elif args.rule in ("session8", "session8b", "session10", "session10b", "session11", "session11c"):
-        sets = {"session8": SESSION8, "session8b": SESSION8B, "session10": SESSION10, "session10b": SESSION10B, "session11": SESSION11,
-                "session11c": SESSION11C}
-        jobs = [(n, args.checkpoint, n) for n in sets[args.rule]]
+        jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in rule.settings]
+    elif rule.kind == "settings":
+        jobs = [(n, args.checkpoint, n) for n in rule.settings]
     else:
-        names = [n for n in SETTINGS if n not in ("as_is", *SESSION8, *SESSION8B, *SESSION9, *SESSION10, *SESSION10B, *SESSION10C, *SESSION11, *SESSION11C)] if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
+        names = list(rule.settings) if args.settings == "all" else [n.strip() for n in args.settings.split(",") if n.strip()]
         unknown = [n for n in names if n not in SETTINGS]
         if unknown:
             print(f"error: unknown settings {unknown}; known: {', '.join(SETTINGS)}", file=sys.stderr)
@@ -307,11 +349,7 @@ def main(argv: list[str] | None = None) -> int:
         rows[row] = {"options": opts if args.rule != "session5" else SETTINGS[n],
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])
-    chosen = {"session5": choose, "session10": choose_session10, "session10b": choose_session10b,
-              "session10c": choose_with_margin, "session11": lambda rows: choose_with_margin(rows, "as_is"),
-              "session11c": lambda rows: choose_with_margin(rows, "as_is"), "session11e": choose_with_margin, "device1": choose_with_margin, "session12": choose_with_margin,
-              "session13": choose_with_margin,
-              "session11f": lambda rows: "shipped:as_is"}.get(args.rule, choose_session6)(rows)
+    chosen = rule.choose(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -321,27 +359,7 @@ def main(argv: list[str] | None = None) -> int:
     for n, r in rows.items():
         lines.append(f"| {n}{' (chosen)' if n == chosen else ''} | `{json.dumps(r['options'])}` | {r['score']:.3f} | "
                      + " | ".join(f"{r[k]:.3f}" for k, _ in COLS) + " |")
-    if args.rule == "session10":
-        lines += ["", f"Rule (session10): `readout128` if its score is at least {MARGIN} above `as_is`'s, its MOTA at most "
-                  f"{MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, else `as_is` -> **{chosen}**."]
-    elif args.rule in ("session11", "session11c"):
-        lines += ["", f"Rule ({args.rule}): the highest-scoring of {', '.join(f'`{n}`' for n in sets[args.rule][1:])} only if its score is at least {MARGIN} above "
-                  f"`as_is`'s, its MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video, "
-                  f"else `as_is` -> **{chosen}**."]
-    elif args.rule in ("session10c", "session11e", "device1", "session12", "session13"):
-        lines += ["", f"Rule ({args.rule}): a new checkpoint only if its score is at least {MARGIN} above `shipped:as_is`'s, its "
-                  f"MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video -> **{chosen}**."]
-    elif args.rule == "session11f":
-        lines += ["", "Rule (session11f): a measurement of the spread between seeds; nothing is chosen, the shipped model stays."]
-    elif args.rule == "session10b":
-        lines += ["", f"Rule (session10b): `readout128_local` unless its score is more than {WORSE} below `as_is`'s, its MOTA "
-                  f"more than {MOTA_DROP:g} below, arm rate < {ARM} or more than 1 ID switch per video -> **{chosen}**."]
-    elif args.rule != "session5":
-        lines += ["", f"Rule ({args.rule}): the highest score (mean of ARI-FG, MSC-FG, ARI) among the rows with arm rate >= {ARM} "
-                  f"and at most 1 ID switch per video -> **{chosen}**."]
-    else:
-        lines += ["", f"Rule: fewest ID switches per video with arm rate >= {ARM} and ARI-FG, MSC-FG, ARI each at most "
-                  f"{DROP} below `train` -> **{chosen}**."]
+    lines += ["", rule.text(args.rule, chosen)]
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
