@@ -24,6 +24,9 @@
         --out benchmarks/results/apex_val_select_session12
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session13 --checkpoints runs/apex_s13/best.pt \
         --out benchmarks/results/apex_val_select_session13
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session13b \
+        --checkpoints $(ls runs/apex_s13b/val_0*.pt | awk -F'val_|[.]pt' '$2 >= 2500' | paste -sd,) \
+        --out benchmarks/results/apex_val_select_session13b
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -155,6 +158,17 @@ one, so this is also another draw of the run. Candidates and choice as `--rule s
 shipped inference options; score at least 0.01 above `shipped:as_is`, MOTA at most 5 lower, arm rate >= 0.8, at
 most 1 ID switch per video); the test split is then run once with it, and the frame-rate bar is unchanged (same
 architecture and inference options). Stage 1 (60 min) + this stage stays within the issue's 2 h.
+
+`--rule session13b` (fixed in session 13 before the run was trained): which iteration of the shipped stage 2 to
+ship. The training keeps the weights with the best score of its own validation (20 val videos, mask read at
+presence 0.5), while the shipped model is read otherwise (presence 0.7, posterior at 128x128). So the shipped
+stage 2 is run again exactly (session 10c's command, one thread, seed 0, `--stop-at 3871`; it gave the shipped
+weights bit for bit before) with `--keep-val-checkpoints`, and each weight file kept from iteration 2,500 on
+(after the presence temperature's anneal; 2,500, 2,750, ..., 3,750, 3,871; those the run has written by 23:15 UTC
+if it is slower) is scored with the shipped inference options on the 40 val videos. The highest-scoring one
+replaces the shipped model only by the margin of `--rule session10c` (score at least 0.01 above `shipped:as_is`,
+MOTA at most 5 lower, arm rate >= 0.8, at most 1 ID switch per video); the test split is then run once with it.
+The training and its time are the shipped ones; only the choice of the iteration differs.
 """
 
 from __future__ import annotations
@@ -295,7 +309,14 @@ RULES: dict[str, Rule] = {
     "device1": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
     "session12": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
     "session13": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
+    "session13b": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
 }
+
+
+def _label(ck: str, cks: list[str]) -> str:
+    """A row's name: the run directory, or run/file where several checkpoints come from one run."""
+    run = Path(ck).parent.name
+    return run if [Path(c).parent.name for c in cks].count(run) == 1 else f"{run}/{Path(ck).stem}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -327,7 +348,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: --rule {args.rule} needs --checkpoints", file=sys.stderr)
             return 2
         jobs = [("shipped:as_is", args.checkpoint, "as_is")]
-        jobs += [(f"{Path(c).parent.name}:{n}", c, n) for c in cks for n in rule.settings]
+        jobs += [(f"{_label(c, cks)}:{n}", c, n) for c in cks for n in rule.settings]
     elif rule.kind == "settings":
         jobs = [(n, args.checkpoint, n) for n in rule.settings]
     else:

@@ -359,6 +359,7 @@ def test_train_command_runs_and_resumes(tmp_path):
     out = tmp_path / "run"
     rc = main(["train", "apex", "--config", "test", "--synthetic", "4", "--out", str(out), "--iterations", "4", "--quiet"])
     assert rc == 0 and (out / "last.pt").exists() and (out / "best.pt").exists()
+    assert not list(out.glob("val_*.pt"))  # only with --keep-val-checkpoints
     ck = torch.load(out / "last.pt", weights_only=True)
     assert ck["iteration"] == 4
     rc = main(["train", "apex", "--config", "test", "--synthetic", "4", "--out", str(out), "--iterations", "6", "--resume", "--quiet"])
@@ -368,6 +369,21 @@ def test_train_command_runs_and_resumes(tmp_path):
     assert any('"val"' in line for line in lines)
     load_model(out / "best.pt", preset="test")
     assert math.isfinite(float(ck["best"]))
+
+
+def test_train_keeps_the_weights_of_every_validation(tmp_path):
+    from workcell.cli.main import main
+
+    out = tmp_path / "run"
+    rc = main(["train", "apex", "--config", "test", "--synthetic", "4", "--out", str(out), "--iterations", "4",
+               "--set", "val_every=2", "--keep-val-checkpoints", "--quiet"])
+    assert rc == 0
+    assert sorted(f.name for f in out.glob("val_*.pt")) == ["val_00002.pt", "val_00004.pt"]
+    kept = torch.load(out / "val_00004.pt", weights_only=True)
+    last = torch.load(out / "last.pt", weights_only=True)
+    assert kept["iteration"] == 4 and "ari_fg" in kept["val"]
+    assert all(torch.equal(kept["state_dict"][k], v) for k, v in last["state_dict"].items())  # the weights at that validation
+    load_model(out / "val_00002.pt", preset="test")
 
 
 def test_train_init_reinit_restores_the_construction_init(tmp_path, capsys):

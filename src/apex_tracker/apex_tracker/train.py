@@ -4,7 +4,8 @@ ARI-FG/MSC-FG/ARI on the val split).
   workcell train apex --config cpu --data data/pushing --out runs/apex_cpu [--resume] [--max-minutes M]
 
 Writes to --out: last.pt (model + optimiser + RNG, for --resume), best.pt (best validation score,
-shipping format), log.jsonl (one line per log/validation step).
+shipping format), log.jsonl (one line per log/validation step); with --keep-val-checkpoints also val_NNNNN.pt
+(shipping format) at every validation, to choose among them afterwards with another read.
 """
 
 from __future__ import annotations
@@ -53,6 +54,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override any ApexConfig field (repeatable), e.g. --set max_scale=0.5"
     )
+    p.add_argument("--keep-val-checkpoints", action="store_true",
+                   help="also save the weights at every validation as OUT/val_NNNNN.pt (shipping format; the training "
+                        "itself is unchanged)")
     p.add_argument("--device", default="cpu",
                    help="torch device to train on: cpu (default), cuda, cuda:N, or auto (cuda when one is there); "
                         "the weights in best.pt and last.pt are CPU tensors either way")
@@ -205,6 +209,8 @@ def run(args: argparse.Namespace) -> int:
         if score > best:
             best = score
             save_model(model, out / "best.pt", extra={"iteration": it, "val": {k: float(v) for k, v in s.items()}})
+        if getattr(args, "keep_val_checkpoints", False):
+            save_model(model, out / f"val_{it:05d}.pt", extra={"iteration": it, "val": {k: float(v) for k, v in s.items()}})
         return s
 
     log = (out / "log.jsonl").open("a")
