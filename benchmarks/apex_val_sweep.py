@@ -169,6 +169,10 @@ if it is slower) is scored with the shipped inference options on the 40 val vide
 replaces the shipped model only by the margin of `--rule session10c` (score at least 0.01 above `shipped:as_is`,
 MOTA at most 5 lower, arm rate >= 0.8, at most 1 ID switch per video); the test split is then run once with it.
 The training and its time are the shipped ones; only the choice of the iteration differs.
+Found 5 min into the run, before anything was scored: it does not repeat the shipped run. Its log differs from
+the first logged line (iteration 50: loss -5.5247 against -5.5301), because the training data are session 11's
+regenerated copy, which differs a little from the one the shipped model was trained on (docs/apex.md, Session 11).
+So the candidates are another draw of the shipped recipe, as session 11f's seed; the rule stays as written.
 """
 
 from __future__ import annotations
