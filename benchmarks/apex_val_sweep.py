@@ -172,7 +172,9 @@ The training and its time are the shipped ones; only the choice of the iteration
 Found 5 min into the run, before anything was scored: it does not repeat the shipped run. Its log differs from
 the first logged line (iteration 50: loss -5.5247 against -5.5301), because the training data are session 11's
 regenerated copy, which differs a little from the one the shipped model was trained on (docs/apex.md, Session 11).
-So the candidates are another draw of the shipped recipe, as session 11f's seed; the rule stays as written.
+Checked: session 10's code (commit cf393ba) on this data copy gives the same line to the last digit as today's
+code, so the code repeats itself and the data changed. The candidates are another draw of the shipped recipe, as
+session 11f's seed; the rule stays as written.
 """
 
 from __future__ import annotations
