@@ -10,9 +10,10 @@
 # is written to models/<name>_repro (the shipped models/ are not touched). DreamUp3D's wall times are
 # the --max-minutes of the shipped runs, so a busier machine gets fewer iterations in the same time.
 # APEX stops at the shipped runs' iteration counts instead (--stop-at 4890: where session 3's
-# --max-minutes stopped stage 1; 3871: stage 2's count since session 4), so with one thread it repeats
-# the shipped weights bit for bit and then says so; a slower machine takes longer than the shipped
-# 60 + 56 min.
+# --max-minutes stopped stage 1; 3871: stage 2's count since session 4), so with one thread and the
+# same data copy it repeats the shipped weights bit for bit and then says so; freshly generated pushing
+# data differ a little from the shipped model's copy (session 11), and so do the weights then (session
+# 13: from the first logged iteration). A slower machine takes longer than the shipped 60 + 56 min.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 usage() { sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; }
