@@ -206,11 +206,12 @@ def run(args: argparse.Namespace) -> int:
         model.train()
         score = float(np.nanmean([s["ari_fg"], s["msc_fg"], s["ari"]]))
         s["score"] = score
+        info = {"iteration": it, "val": {k: float(v) for k, v in s.items()}}
         if score > best:
             best = score
-            save_model(model, out / "best.pt", extra={"iteration": it, "val": {k: float(v) for k, v in s.items()}})
+            save_model(model, out / "best.pt", extra=info)
         if getattr(args, "keep_val_checkpoints", False):
-            save_model(model, out / f"val_{it:05d}.pt", extra={"iteration": it, "val": {k: float(v) for k, v in s.items()}})
+            save_model(model, out / f"val_{it:05d}.pt", extra=info)
         return s
 
     log = (out / "log.jsonl").open("a")
