@@ -260,6 +260,11 @@ def choose_session10b(rows: dict[str, dict]) -> str:
     return "readout128_local" if ok else "as_is"
 
 
+def _margin_over_as_is(rows: dict[str, dict]) -> str:
+    """Session 11's rules: another setting of the one checkpoint only with the margin over its ``as_is``."""
+    return choose_with_margin(rows, "as_is")
+
+
 def _margin_text(rule: str, chosen: str | None) -> str:
     return (f"Rule ({rule}): a new checkpoint only if its score is at least {MARGIN} above `shipped:as_is`'s, its "
             f"MOTA at most {MOTA_DROP:g} below, arm rate >= {ARM} and at most 1 ID switch per video -> **{chosen}**.")
@@ -281,7 +286,8 @@ class Rule(NamedTuple):
     """One selection rule (module docstring): which rows it scores and how it chooses among them.
 
     ``kind``: "checkpoints" scores ``shipped:as_is`` and every ``--checkpoints`` entry read with each of ``settings``;
-    "settings" scores ``settings`` of the one ``--checkpoint``; "sweep" (session 5) the ``--settings`` asked for."""
+    "settings" scores ``settings`` of the one ``--checkpoint``; "sweep" (session 5) the ``--settings`` asked for,
+    ``settings`` with ``--settings all``."""
 
     kind: str
     settings: tuple[str, ...]
@@ -306,8 +312,8 @@ RULES: dict[str, Rule] = {
         f"Rule (session10b): `readout128_local` unless its score is more than {WORSE} below `as_is`'s, its MOTA "
         f"more than {MOTA_DROP:g} below, arm rate < {ARM} or more than 1 ID switch per video -> **{c}**.")),
     "session10c": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
-    "session11": Rule("settings", ("as_is", "slots10", "slots12"), lambda rows: choose_with_margin(rows, "as_is"), _best_of_text),
-    "session11c": Rule("settings", ("as_is", "sigma0.5", "sigma0.7", "sigma1.4"), lambda rows: choose_with_margin(rows, "as_is"),
+    "session11": Rule("settings", ("as_is", "slots10", "slots12"), _margin_over_as_is, _best_of_text),
+    "session11c": Rule("settings", ("as_is", "sigma0.5", "sigma0.7", "sigma1.4"), _margin_over_as_is,
                        _best_of_text),
     "session11e": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
     "session11f": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
