@@ -566,3 +566,35 @@ def test_readout_figure_writes_both_readouts_and_restores_the_config(tmp_path):
     path = readout_figure(model, v, tmp_path / "r.png", frames=3, scale=1)
     assert model.cfg is before
     assert Image.open(path).size == (3 * 32, 4 * 32)  # frames across; input, two readouts, ground truth down
+
+
+def test_bf16_autocast_only_where_the_device_has_it(monkeypatch):
+    """A config's bf16 request turns autocast on only on a device with native bf16 (workcell.numerics): on a CPU
+    without it the pipeline's step runs in fp32 (emulated bf16 was about 9x slower there), and the labels are
+    the fp32 model's, whatever the config asks."""
+    from workcell import numerics
+
+    assert not numerics.bf16_autocast(False, "cpu") and not numerics.bf16_autocast(True, "no-such-device")
+    assert numerics.bf16_autocast(True, "cpu") == numerics.native_bf16("cpu")
+    _, frames = _frames()
+    labels = {}
+    for native in (False, True):
+        monkeypatch.setattr(numerics, "native_bf16", lambda device_type, native=native: native)
+        for bf16 in (False, True):
+            torch.manual_seed(0)
+            model = Apex(get_preset("test", bf16=bf16))
+            pipe = ApexPipeline(model)
+            seen = []
+            monkeypatch.setattr(model, "step", _recording_step(model.step, seen))
+            labels[native, bf16] = [pipe.process(f).instance_mask for f in frames[:2]]
+            assert seen == [native and bf16] * 2
+    for key in [(False, True), (True, False)]:  # fp32 either way: the same labels as the plain fp32 model
+        assert all(np.array_equal(a, b) for a, b in zip(labels[key], labels[False, False]))
+
+
+def _recording_step(step, seen):
+    def wrapped(*args, **kwargs):
+        seen.append(torch.is_autocast_enabled("cpu"))
+        return step(*args, **kwargs)
+
+    return wrapped

@@ -26,6 +26,7 @@ from apex_tracker.config import PRESETS
 from apex_tracker.data import synthetic_video
 from apex_tracker.model import Apex
 from apex_tracker.pipeline import DEFAULT_CHECKPOINT, REPO_ROOT, ApexPipeline
+from workcell.numerics import bf16_autocast, cpu_model, native_bf16
 from workcell.paths import repo_relative
 from workcell.records import CameraModel, RGBDFrame
 
@@ -88,9 +89,10 @@ def run(args: argparse.Namespace) -> int:
         "fps_cpu_time": float(1.0 / np.median(cpu_times)),
         "bar_fps": BAR_FPS,
         "meets_bar": bool(1.0 / np.median(t) >= BAR_FPS),
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average {load:.2f} at the end",
+        "machine": f"{cpu_model()} ({platform.machine()}), {os.cpu_count()} cores, load average {load:.2f} at the end",
         "torch": torch.__version__,
-        "bf16": model.cfg.bf16,
+        "bf16": bf16_autocast(model.cfg.bf16, "cpu"),  # what ran (workcell.numerics): the config's request, if native
+        "bf16_requested": model.cfg.bf16,
     }
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"{args.name}.json").write_text(json.dumps(res, indent=2) + "\n")
@@ -108,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
         f"{res['fps_mean']:.1f} | {res['latency_ms_median']:.1f} / {res['latency_ms_p95']:.1f} | {res['model_ms_median']:.1f} | "
         f"{res['cpu_ms_per_frame_median']:.1f} | {res['fps_cpu_time']:.1f} | >= {BAR_FPS:.0f}: {'met' if res['meets_bar'] else 'NOT met'} |",
         "",
-        f"Machine: {res['machine']} (shared with other jobs; torch {torch.__version__}).",
+        f"Machine: {res['machine']} (shared with other jobs; torch {torch.__version__}); bf16 autocast "
+        f"{'on' if res['bf16'] else 'off'} (native bf16 on this CPU: {'yes' if native_bf16('cpu') else 'no'}).",
         "",
     ]
     (args.out / f"{args.name}.md").write_text("\n".join(md))

@@ -136,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         f"- command: {args.command or '`workcell train apex --config cpu ...`'}",
         f"- iterations: {max(int(last['iteration']), int(best.get('iteration', 0)))} run in total, this checkpoint from iteration {int(best.get('iteration', -1))} "
         f"(best validation score = mean of ARI-FG, MSC-FG, ARI)",
-        f"- batch {cfg.batch_size} x {cfg.seq_len}-frame clips, Adam lr {cfg.lr}, bf16 autocast: {cfg.bf16}, torch threads: {cfg.threads}",
+        f"- batch {cfg.batch_size} x {cfg.seq_len}-frame clips, Adam lr {cfg.lr}, bf16 autocast: {cfg.bf16} (requested; used where the CPU has native bf16, workcell.numerics), torch threads: {cfg.threads}",
         f"- wall time: {float(last['elapsed']) / 60:.0f} min of training on the shared 2-core CPU VM (one core's worth, "
         "jemalloc)",
         "- inference options (object filtering, label readout): " + ", ".join(

@@ -106,7 +106,7 @@ class ApexConfig:
     tau_anneal: int = 5000
     kl_weight: float = 1.0
     entropy_weight: float = 1.0
-    bf16: bool = True  # bf16 autocast for the convolutions (mask normalisation and likelihood stay fp32)
+    bf16: bool = True  # bf16 autocast for the convolutions (mask normalisation and likelihood stay fp32), where the device runs it natively (workcell.numerics)
     threads: int = 1
     val_every: int = 1000  # iterations between validations
     val_videos: int = 40

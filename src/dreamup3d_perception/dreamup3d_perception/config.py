@@ -114,7 +114,7 @@ class TrainConfig:
     n_surface: int = 512  # surface queries per sample, drawn from ALL views of the scene
     n_empty: int = 256  # empty-space queries along camera rays, all views
     n_sparsity: int = 128  # random workspace points for the sparsity loss
-    bf16: bool = True  # autocast the backbone and GRAFs in bf16 on CPU (IC-SBP stays fp32)
+    bf16: bool = True  # autocast the backbone and GRAFs in bf16 on a CPU with native bf16 (workcell.numerics; IC-SBP stays fp32)
     threads: int = 1
     seed: int = 0
     val_every_s: float = 300.0
