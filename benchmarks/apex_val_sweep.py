@@ -27,6 +27,9 @@
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session13b \
         --checkpoints $(ls runs/apex_s13b/val_0*.pt | awk -F'val_|[.]pt' '$2 >= 2500' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session13b
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session14 \
+        --checkpoints $(ls runs/apex_s14/val_0*.pt | awk -F'val_|[.]pt' '$2 % 1000 == 0' | paste -sd,) \
+        --out benchmarks/results/apex_val_select_session14
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
 slot needs to be kept; `filter_min_mass`, the pixels it must own) and is scored with
@@ -175,6 +178,16 @@ regenerated copy, which differs a little from the one the shipped model was trai
 Checked: session 10's code (commit cf393ba) on this data copy gives the same line to the last digit as today's
 code, so the code repeats itself and the data changed. The candidates are another draw of the shipped recipe, as
 session 11f's seed; the rule stays as written.
+
+`--rule session14` (fixed in session 14 before the run was trained): a measurement, not a candidate. Does more
+training of the shipped model raise its val score? The shipped weights are trained further (a third stage:
+`--init models/apex_cpu/model.pt` with the shipped stage 2's `--set`s, the thesis's learning rate `--lr 1e-4`
+instead of 4e-4, `--set tau_start=0.5` so the presence temperature stays at the shipped run's final 0.5, one
+thread, seed 0, fp32 on this AMD EPYC, `--keep-val-checkpoints`, `--max-minutes 60`). The weight files of
+iterations 1,000, 2,000, 3,000 (those written) are scored with the shipped inference options on the 40 val
+videos. Stage 1 (60 min) + stage 2 (56 min) already use the issue's 2 h, so this run cannot be the `cpu` preset's
+model whatever it scores: nothing is chosen and the test split is not run. A rise well above the seed spread
+(0.009-0.035 below the shipped model in sessions 11-13) says the model is limited by training time.
 """
 
 from __future__ import annotations
@@ -322,6 +335,9 @@ RULES: dict[str, Rule] = {
     "session12": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
     "session13": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
     "session13b": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
+    "session14": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
+        "Rule (session14): a measurement of more training (beyond the issue's 2 h); nothing is chosen, the "
+        "shipped model stays.")),
 }
 
 
