@@ -576,6 +576,18 @@ def test_bf16_autocast_only_where_the_device_has_it(monkeypatch):
 
     assert not numerics.bf16_autocast(False, "cpu") and not numerics.bf16_autocast(True, "no-such-device")
     assert numerics.bf16_autocast(True, "cpu") == numerics.native_bf16("cpu")
+    try:  # WORKCELL_BF16 overrides the check: on (emulated where not native), off (fp32); a typo is refused
+        for mode, expect in (("off", False), ("on", True), ("AUTO", numerics.native_bf16("cpu"))):
+            monkeypatch.setenv("WORKCELL_BF16", mode)
+            numerics.bf16_mode.cache_clear()
+            assert numerics.bf16_autocast(True, "cpu") is expect and not numerics.bf16_autocast(False, "cpu")
+        monkeypatch.setenv("WORKCELL_BF16", "fast")
+        numerics.bf16_mode.cache_clear()
+        with pytest.raises(ConfigError, match="WORKCELL_BF16"):
+            numerics.bf16_autocast(True, "cpu")
+    finally:
+        monkeypatch.delenv("WORKCELL_BF16", raising=False)
+        numerics.bf16_mode.cache_clear()
     _, frames = _frames()
     labels = {}
     for native in (False, True):

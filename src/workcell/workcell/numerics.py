@@ -9,14 +9,32 @@ A config's ``bf16`` flag (APEX's ``ApexConfig.bf16``, DreamUp3D's ``TrainConfig.
   emulated and about 9x slower than fp32: an APEX training step took 8.7 s against 0.94 s in fp32, and the
   tracker ran at 3.3 frames per second against the 31 measured on a CPU with AMX. There fp32 is used instead.
 
-The answer is cached per device type: it depends on the machine, not on the call.
+The environment variable ``WORKCELL_BF16`` overrides the check: ``auto`` (the default) as above, ``on`` honours
+the request on any device (emulated bf16 where it is not native: how the shipped APEX model was read before
+session 14 on every CPU), ``off`` runs fp32 everywhere. The answer is cached per device type: it depends on the
+machine and the environment at the first call, not on the call.
 """
 
 from __future__ import annotations
 
 import functools
+import os
 
 import torch
+
+from workcell.errors import ConfigError
+
+BF16_ENV = "WORKCELL_BF16"
+BF16_MODES = ("auto", "on", "off")
+
+
+@functools.cache
+def bf16_mode() -> str:
+    """``WORKCELL_BF16`` (module docstring): "auto", "on" or "off"; anything else raises ConfigError."""
+    mode = os.environ.get(BF16_ENV, "auto").strip().lower() or "auto"
+    if mode not in BF16_MODES:
+        raise ConfigError(f"{BF16_ENV}={mode!r}: expected one of {', '.join(BF16_MODES)}")
+    return mode
 
 
 @functools.cache
@@ -34,8 +52,9 @@ def native_bf16(device_type: str) -> bool:
 
 def bf16_autocast(requested: bool, device_type: str) -> bool:
     """The ``enabled`` argument of ``torch.autocast(device_type, dtype=torch.bfloat16, ...)``: the config's
-    request, where the device runs bf16 natively."""
-    return bool(requested) and native_bf16(device_type)
+    request, where the device runs bf16 natively (or as ``WORKCELL_BF16`` says)."""
+    mode = bf16_mode()
+    return bool(requested) and mode != "off" and (mode == "on" or native_bf16(device_type))
 
 
 @functools.cache
