@@ -28,7 +28,7 @@
         --checkpoints $(ls runs/apex_s13b/val_0*.pt | awk -F'val_|[.]pt' '$2 >= 2500' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session13b
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session14 \
-        --checkpoints $(ls runs/apex_s14/val_0*.pt | awk -F'val_|[.]pt' '$2 % 1000 == 0' | paste -sd,) \
+        --checkpoints $(ls runs/apex_s14*/val_0*.pt | awk -F'val_|[.]pt' '$2 % 1000 == 0' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session14
 
 Each setting overrides inference-time fields of the checkpoint's config (`pres_threshold`, the presence a
@@ -188,6 +188,9 @@ iterations 1,000, 2,000, 3,000 (those written) are scored with the shipped infer
 videos. Stage 1 (60 min) + stage 2 (56 min) already use the issue's 2 h, so this run cannot be the `cpu` preset's
 model whatever it scores: nothing is chosen and the test split is not run. A rise well above the seed spread
 (0.009-0.035 below the shipped model in sessions 11-13) says the model is limited by training time.
+Added before it was trained, 8 min after the first run started: a control on the other core, the same but at the
+shipped stage 2's `--lr 4e-4` (`runs/apex_s14_lr4e-4`; its val_01000/02000/03000 scored alike), to tell a lower
+learning rate from more iterations.
 """
 
 from __future__ import annotations
