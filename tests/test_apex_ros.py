@@ -129,6 +129,9 @@ def test_node_tracks_a_pushed_object_over_dds() -> None:
                 return diags and int(diags[-1].get("rejected", 0)) >= 1 and int(diags[-1].get("resets on time jumps", 0)) >= 1
 
             assert spin_until(reported, 10), diags[-1:]
+            from workcell.numerics import bf16_autocast  # the node says what its model computes in
+
+            assert diags[-1].get("arithmetic") == ("bf16" if bf16_autocast(True, "cpu") else "fp32"), diags[-1]
             assert session.proc.poll() is None
         finally:
             # destroy the node before the context: a live participant would keep its publishers on

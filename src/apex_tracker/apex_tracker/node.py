@@ -40,6 +40,7 @@ from workcell.constants import (
     ns_topic,
 )
 from workcell.errors import InputError, WorkcellError
+from workcell.numerics import bf16_autocast
 from workcell.records import CameraModel, RGBDFrame, SceneEstimate
 from workcell.ros.conversions import (
     camera_info_to_model,
@@ -104,6 +105,8 @@ class ApexNode(Node):
         self.stats.set_value("pipeline", "apex")
         ckpt = self.get_parameter("checkpoint").value
         self.pipeline = pipeline if pipeline is not None else make_apex(ckpt or None, threads=int(self.get_parameter("threads").value))
+        # what the model's convolutions compute in: bf16 only where this CPU runs it natively (workcell.numerics)
+        self.stats.set_value("arithmetic", "bf16" if bf16_autocast(self.pipeline.cfg.bf16, "cpu") else "fp32")
         self.time_jump_ns = int(float(self.get_parameter("time_jump_s").value) * 1e9)
         ns = str(self.get_parameter("namespace").value)
         qos = sensor_qos()
