@@ -4,7 +4,8 @@ A config's ``bf16`` flag (APEX's ``ApexConfig.bf16``, DreamUp3D's ``TrainConfig.
 :func:`bf16_autocast` says whether the device runs it natively, and only then is it turned on:
 
 - CUDA: when the GPU supports bf16 (``torch.cuda.is_bf16_supported``).
-- CPU: when oneDNN has native bf16 kernels (AVX512-BF16 or AMX; ``torch.ops.mkldnn._is_mkldnn_bf16_supported``).
+- CPU: when oneDNN has bf16 kernels for it (``torch.ops.mkldnn._is_mkldnn_bf16_supported``: AVX-512 or newer;
+  native bf16 arithmetic with AVX512-BF16 or AMX). "Native" below means this check.
   On a CPU without them (measured on an AMD EPYC with AVX2 only, torch 2.13.0, one thread) bf16 autocast is
   emulated and about 9x slower than fp32: an APEX training step took 8.7 s against 0.94 s in fp32, and the
   tracker ran at 3.3 frames per second against the 31 measured on a CPU with AMX. There fp32 is used instead.
