@@ -15,7 +15,8 @@
 # data differ a little from the shipped model's copy (session 11), and so do the weights then (session
 # 13: from the first logged iteration). A slower machine takes longer than the shipped 60 + 56 min.
 # The shipped runs used bf16 autocast on a CPU with native bf16; on one without it (session 14: an AMD EPYC,
-# AVX2 only) training runs in fp32 (workcell.numerics), an APEX step takes about 1.0 s instead of 0.58 s, so
+# AVX2 only) training runs in fp32 (workcell.numerics), an APEX step takes about 1.0 s on one thread instead of
+# 0.58 s (0.69 s on two; benchmarks/results/apex_step_time.md), so
 # about 1.7x as long, and the weights differ (other arithmetic).
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -109,3 +109,29 @@ def test_val_sweep_rules_name_known_settings_and_ask_for_the_margin():
     assert choose({"shipped:as_is": base, "new:shipped_read": big}) == "new:shipped_read"
     assert choose({"shipped:as_is": base, "new:shipped_read": worse_mota}) == "shipped:as_is"
     assert "**new:shipped_read**" in mod.RULES["session13"].text("session13", "new:shipped_read")
+
+
+def test_step_time_writes_each_variant_and_restores_the_bf16_mode(tmp_path, monkeypatch):
+    """benchmarks/apex_step_time.py: one row per variant asked for, the CPU named, WORKCELL_BF16 and the
+    thread count as they were."""
+    import json
+
+    import pytest
+
+    from workcell import numerics
+
+    mod = _module("apex_step_time")
+    monkeypatch.setenv(numerics.BF16_ENV, "auto")
+    numerics.bf16_mode.cache_clear()
+    out = tmp_path / "st"
+    import torch
+
+    threads = torch.get_num_threads()
+    assert mod.main(["--variants", "fp32,fp32_threads2", "--steps", "1", "--warmup", "0", "--out", str(out)]) == 0
+    res = json.loads(out.with_suffix(".json").read_text())
+    assert [(r["variant"], r["threads"]) for r in res["rows"]] == [("fp32", 1), ("fp32_threads2", 2)]
+    assert all(r["seconds_per_step_median"] > 0 for r in res["rows"]) and res["cpu"]
+    assert "| fp32_threads2 | 2 |" in out.with_suffix(".md").read_text()
+    assert numerics.bf16_mode() == "auto" and torch.get_num_threads() == threads
+    with pytest.raises(SystemExit):
+        mod.main(["--variants", "fp16", "--out", str(out)])

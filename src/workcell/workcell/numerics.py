@@ -7,8 +7,9 @@ A config's ``bf16`` flag (APEX's ``ApexConfig.bf16``, DreamUp3D's ``TrainConfig.
 - CPU: when oneDNN has bf16 kernels for it (``torch.ops.mkldnn._is_mkldnn_bf16_supported``: AVX-512 or newer;
   native bf16 arithmetic with AVX512-BF16 or AMX). "Native" below means this check.
   On a CPU without them (measured on an AMD EPYC with AVX2 only, torch 2.13.0, one thread) bf16 autocast is
-  emulated and about 9x slower than fp32: an APEX training step took 8.7 s against 0.94 s in fp32, and the
-  tracker ran at 3.3 frames per second against the 31 measured on a CPU with AMX. There fp32 is used instead.
+  emulated and about 9x slower than fp32: an APEX training step took 9.1 s against 0.97 s in fp32
+  (benchmarks/apex_step_time.py), and the tracker ran at 3.3 frames per second against the 31 of session 10's
+  machine, where bf16 ran at full speed. There fp32 is used instead.
 
 The environment variable ``WORKCELL_BF16`` overrides the check: ``auto`` (the default) as above, ``on`` honours
 the request on any device (emulated bf16 where it is not native: how the shipped APEX model was read before
