@@ -3,9 +3,9 @@
     .venv/bin/python benchmarks/apex_step_time.py [--variants fp32,bf16,fp32_threads2,channels_last,compile] \
         [--steps 10] [--warmup 3] [--out benchmarks/results/apex_step_time]
 
-One step = forward over a clip + backward + Adam, for the shipped stage-2 configuration (the `cpu` preset with
-residual propagation, presence by mask mass, 8 carried slots, boxes of at most 0.3, inclusive KL) at batch 4 x
-5 frames of 64x64, on random frames (the cost does not depend on the pixels: the slot count is fixed). Variants:
+One step = forward over a clip + backward + Adam, for the shipped model's configuration (models/apex_cpu: the
+`cpu` preset with residual propagation, presence by mask mass, 8 carried slots, boxes of at most 0.3, inclusive
+KL; fresh weights) at batch 4 x 5 frames of 64x64, on random frames (the cost does not depend on the pixels: the slot count is fixed). Variants:
 `fp32` and `bf16` (autocast forced on or off whatever the CPU has, `WORKCELL_BF16`), `fp32_threads2` (two torch
 threads), `channels_last` (the model's memory format), `compile` (`torch.compile` of the encoder, the glimpse
 encoders, the decoder and the background; its compile time is reported apart). Every variant but
@@ -28,12 +28,14 @@ from tqdm import tqdm
 REPO = Path(__file__).resolve().parents[1]
 VARIANTS = ("fp32", "bf16", "fp32_threads2", "channels_last", "compile")
 COMPILED = ("encoder", "glimpse_enc", "prop_enc", "decoder", "background")
-SHIPPED_STAGE2 = {"prop_residual": True, "prop_keep_by_mass": True, "max_objects": 8, "max_scale": 0.3, "inclusive_kl": True}
+SHIPPED = REPO / "models" / "apex_cpu" / "model.pt"  # its configuration is timed, with fresh weights
 
 
 def time_variant(variant: str, steps: int, warmup: int) -> dict:
     """Median seconds per training step of one variant (module docstring); a fresh model each time."""
-    from apex_tracker.config import get_preset
+    from dataclasses import replace
+
+    from apex_tracker.checkpoint import load_model
     from apex_tracker.model import Apex
     from workcell import numerics
 
@@ -42,7 +44,7 @@ def time_variant(variant: str, steps: int, warmup: int) -> dict:
     os.environ[numerics.BF16_ENV] = "on" if variant == "bf16" else "off"
     numerics.bf16_mode.cache_clear()
     torch.manual_seed(0)
-    cfg = get_preset("cpu", **SHIPPED_STAGE2, bf16=True, threads=threads)
+    cfg = replace(load_model(SHIPPED).cfg, bf16=True, threads=threads)
     model = Apex(cfg).train()
     if variant == "channels_last":
         model = model.to(memory_format=torch.channels_last)
@@ -87,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
             os.environ[numerics.BF16_ENV] = env
         numerics.bf16_mode.cache_clear()
     res = {"cpu": numerics.cpu_model(), "bf16_kernels": numerics.native_bf16("cpu"), "cores": os.cpu_count(),
-           "torch": torch.__version__, "config": SHIPPED_STAGE2, "rows": rows}
+           "torch": torch.__version__, "config": str(SHIPPED.relative_to(REPO)), "rows": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps(res, indent=2) + "\n")
     base = next((r["seconds_per_step_median"] for r in rows if r["variant"] == "fp32"), None)

@@ -20,7 +20,7 @@ import torch.nn.functional as Fn
 from torch import Tensor, nn
 
 from apex_tracker.config import ApexConfig
-from workcell.numerics import bf16_autocast
+from workcell.numerics import autocast
 
 EPS = 1e-6
 
@@ -683,7 +683,7 @@ class Apex(nn.Module):
         loglik = kl = ent = video.new_zeros(B)
         n_present = video.new_zeros(())
         for t in range(T):
-            with torch.autocast(video.device.type, dtype=torch.bfloat16, enabled=bf16_autocast(cfg.bf16, video.device.type)):
+            with autocast(cfg.bf16, video.device.type):
                 out, state = self.step(video[:, t], state, tau=tau, sample=True, keep_floor=keep_floor)
             loglik = loglik + out.loglik
             kl = kl + out.kl
@@ -706,7 +706,7 @@ class Apex(nn.Module):
         state = self.init_state(video.shape[0], video.device)
         outs = []
         for t in range(video.shape[1]):
-            with torch.autocast(video.device.type, dtype=torch.bfloat16, enabled=bf16_autocast(self.cfg.bf16, video.device.type)):
+            with autocast(self.cfg.bf16, video.device.type):
                 out, state = self.step(video[:, t], state, sample=False, need_loss=need_loss)
             outs.append(out)
         return outs

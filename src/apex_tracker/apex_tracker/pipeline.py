@@ -20,7 +20,7 @@ import torch.nn.functional as Fn
 from apex_tracker.checkpoint import load_model
 from apex_tracker.model import Apex, ApexState, box_to_pixels, read_labels
 from workcell.errors import InputError
-from workcell.numerics import bf16_autocast
+from workcell.numerics import autocast
 from workcell.paths import REPO_ROOT
 from workcell.records import ObjectEstimate, RGBDFrame, SceneEstimate
 
@@ -67,7 +67,7 @@ class ApexPipeline:
         if self.state is None:
             self.state = self.model.init_state(1)
         t1 = time.perf_counter()
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16_autocast(self.cfg.bf16, "cpu")):
+        with autocast(self.cfg.bf16, "cpu"):
             out, self.state = self.model.step(x, self.state, sample=False, need_loss=False)
         t2 = time.perf_counter()
         _, track = read_labels(out, self.cfg, full)  # (1, S, S), S the model's size or readout_size

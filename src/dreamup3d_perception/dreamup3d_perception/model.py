@@ -22,7 +22,7 @@ from torch import nn
 from dreamup3d_perception.config import DreamUp3DConfig
 from dreamup3d_perception.nets import PlaneGRAF, PointEncoder, PointUNet, TriplaneGRAF, icsbp, mlp
 from dreamup3d_perception.so3 import min_volume_box
-from workcell.numerics import bf16_autocast
+from workcell.numerics import autocast
 
 LOG_2PI = math.log(2.0 * math.pi)
 
@@ -146,7 +146,7 @@ class DreamUp3D(nn.Module):
 
     # ------------------------------------------------------------------ pieces
     def _autocast(self):  # noqa: ANN202
-        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.training and bf16_autocast(self.cfg.train.bf16, "cpu"))
+        return autocast(self.training and self.cfg.train.bf16, "cpu")
 
     def embed(self, batch: Batch, generator: torch.Generator | None = None,
               fixed_seeds: torch.Tensor | None = None) -> dict[str, torch.Tensor]:

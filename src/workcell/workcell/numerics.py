@@ -59,6 +59,12 @@ def bf16_autocast(requested: bool, device_type: str) -> bool:
     return bool(requested) and mode != "off" and (mode == "on" or native_bf16(device_type))
 
 
+def autocast(requested: bool, device_type: str) -> torch.autocast:
+    """``torch.autocast(device_type, dtype=torch.bfloat16)``, enabled as :func:`bf16_autocast` says: the one
+    place the models open their bf16 regions."""
+    return torch.autocast(device_type, dtype=torch.bfloat16, enabled=bf16_autocast(requested, device_type))
+
+
 @functools.cache
 def cpu_model() -> str:
     """The CPU's model name from /proc/cpuinfo ("AMD EPYC", "Intel(R) Xeon(R) ..."), or the platform's processor
