@@ -9,7 +9,10 @@ KL; fresh weights) at batch 4 x 5 frames of 64x64, on random frames (the cost do
 `fp32` and `bf16` (autocast forced on or off whatever the CPU has, `WORKCELL_BF16`), `fp32_threads2` (two torch
 threads), `channels_last` (the model's memory format), `compile` (`torch.compile` of the encoder, the glimpse
 encoders, the decoder and the background; its compile time is reported apart). Every variant but
-`fp32_threads2` uses one thread. Writes OUT.json and OUT.md with the median over the timed steps, the CPU model
+`fp32_threads2` uses one thread. `fp32_128` and `fp32_128_threads2`: the same configuration at the thesis's 128x128
+(feature map 32x32; session 15), with one and two threads: what a 128x128 `cpu` preset would cost. Every row also
+times inference (`Apex.infer`, batch 1, a 20-frame clip, after one warm-up clip): milliseconds per frame of the
+model alone, without the label readout (the node's frame rate is `workcell bench apex`). Writes OUT.json and OUT.md with the median over the timed steps, the CPU model
 and whether it has bf16 kernels (`workcell.numerics`). Run it on an otherwise idle machine.
 """
 
@@ -26,7 +29,7 @@ import torch
 from tqdm import tqdm
 
 REPO = Path(__file__).resolve().parents[1]
-VARIANTS = ("fp32", "bf16", "fp32_threads2", "channels_last", "compile")
+VARIANTS = ("fp32", "bf16", "fp32_threads2", "channels_last", "compile", "fp32_128", "fp32_128_threads2")
 COMPILED = ("encoder", "glimpse_enc", "prop_enc", "decoder", "background")
 SHIPPED = REPO / "models" / "apex_cpu" / "model.pt"  # its configuration is timed, with fresh weights
 
@@ -39,12 +42,13 @@ def time_variant(variant: str, steps: int, warmup: int) -> dict:
     from apex_tracker.model import Apex
     from workcell import numerics
 
-    threads = 2 if variant == "fp32_threads2" else 1
+    threads = 2 if variant.endswith("threads2") else 1
     torch.set_num_threads(threads)
     os.environ[numerics.BF16_ENV] = "on" if variant == "bf16" else "off"
     numerics.bf16_mode.cache_clear()
     torch.manual_seed(0)
-    cfg = replace(load_model(SHIPPED).cfg, bf16=True, threads=threads)
+    size = 128 if variant.startswith("fp32_128") else load_model(SHIPPED).cfg.image_size
+    cfg = replace(load_model(SHIPPED).cfg, bf16=True, threads=threads, image_size=size).validate()
     model = Apex(cfg).train()
     if variant == "channels_last":
         model = model.to(memory_format=torch.channels_last)
@@ -61,8 +65,24 @@ def time_variant(variant: str, steps: int, warmup: int) -> dict:
         terms["loss"].backward()
         opt.step()
         times.append(time.perf_counter() - t)
-    return {"variant": variant, "threads": threads, "seconds_per_step_median": float(np.median(times[warmup:])),
-            "first_step_s": float(times[0]), "steps": steps, "warmup": warmup}
+    model.eval()
+    clip = torch.rand(1, 20, 3, cfg.image_size, cfg.image_size)
+    with torch.no_grad():
+        model.infer(clip)  # warm-up
+        t = time.perf_counter()
+        model.infer(clip)
+        infer_ms = (time.perf_counter() - t) / clip.shape[1] * 1e3
+    return {"variant": variant, "threads": threads, "image_size": cfg.image_size,
+            "seconds_per_step_median": float(np.median(times[warmup:])), "first_step_s": float(times[0]),
+            "infer_ms_per_frame": float(infer_ms), "steps": steps, "warmup": warmup}
+
+
+def _shown(path: Path) -> str:
+    """A path as a command line in the repo would give it (relative to the repo where it lies inside)."""
+    try:
+        return str(path.resolve().relative_to(REPO))
+    except ValueError:
+        return str(path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -93,15 +113,19 @@ def main(argv: list[str] | None = None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps(res, indent=2) + "\n")
     base = next((r["seconds_per_step_median"] for r in rows if r["variant"] == "fp32"), None)
+    default_out = REPO / "benchmarks" / "results" / "apex_step_time"
+    out_arg = "" if args.out.resolve() == default_out else f" --out {_shown(args.out)}"
     md = ["# APEX training step time", "",
           f"Command: `python benchmarks/apex_step_time.py --variants {','.join(variants)} --steps {args.steps} "
-          f"--warmup {args.warmup}`. CPU: {res['cpu']}, {res['cores']} cores, bf16 kernels: "
+          f"--warmup {args.warmup}{out_arg}`. CPU: {res['cpu']}, {res['cores']} cores, bf16 kernels: "
           f"{'yes' if res['bf16_kernels'] else 'no'}; torch {torch.__version__}. The shipped stage-2 configuration, "
-          "batch 4 x 5 frames of 64x64.", "",
-          "| variant | threads | s / step (median) | vs fp32 | first step (s) |", "|---|---|---|---|---|"]
+          "batch 4 x 5 frames (64x64 unless the row says 128).", "",
+          "| variant | size | threads | s / step (median) | vs fp32 | first step (s) | inference, ms / frame (model alone) |",
+          "|---|---|---|---|---|---|---|"]
     for r in rows:
         rel = "" if base is None else f"{r['seconds_per_step_median'] / base:.2f}x"
-        md.append(f"| {r['variant']} | {r['threads']} | {r['seconds_per_step_median']:.3f} | {rel} | {r['first_step_s']:.1f} |")
+        md.append(f"| {r['variant']} | {r['image_size']} | {r['threads']} | {r['seconds_per_step_median']:.3f} | {rel} | "
+                  f"{r['first_step_s']:.1f} | {r['infer_ms_per_frame']:.1f} |")
     args.out.with_suffix(".md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
     return 0

@@ -27,6 +27,8 @@
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session13b \
         --checkpoints $(ls runs/apex_s13b/val_0*.pt | awk -F'val_|[.]pt' '$2 >= 2500' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session13b
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session15 \
+        --checkpoints $(ls runs/apex_s15_128/val_0*.pt | paste -sd,) --out benchmarks/results/apex_val_select_session15
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session14 \
         --checkpoints $(ls runs/apex_s14*/val_0*.pt | awk -F'val_|[.]pt' '$2 % 1000 == 0' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session14
@@ -191,6 +193,18 @@ model whatever it scores: nothing is chosen and the test split is not run. A ris
 Added before it was trained, 8 min after the first run started: a control on the other core, the same but at the
 shipped stage 2's `--lr 4e-4` (`runs/apex_s14_lr4e-4`; its val_01000/02000/03000 scored alike), to tell a lower
 learning rate from more iterations.
+
+`--rule session15` (fixed in session 15 before the run was trained): a measurement, not a candidate. Does the
+thesis's 128x128 resolution lift the val score above the 64x64 model's, which is at its resolution ceiling
+(`benchmarks/results/apex_resolution_ceiling.md`: a perfect 64x64 segmentation scores ARI-FG 0.524 on val; the
+shipped model 0.507)? The shipped weights are fine-tuned at 128x128 (`--init models/apex_cpu/model.pt --set
+image_size=128 --set bg_mod_size=16`, the shipped stage 2's `--set`s, its lr 4e-4, `--set tau_start=0.5`, one
+thread, seed 0, fp32 on this AMD EPYC, `--keep-val-checkpoints --set val_every=200`, `--max-minutes 60`; about 700
+iterations at 5.1 s each, `benchmarks/results/apex_step_time.md`). Its weight files are scored with the shipped
+inference options on the 40 val videos (read at 128, the model's own size). It cannot be the `cpu` preset's model:
+the 64x64 stages already use the issue's 2 h, and at 128 the model alone takes 65 ms per frame on one thread (the
+frame-rate bar is 50 ms). Nothing is chosen and the test split is not run. A score well above the shipped model's
+after so few iterations says resolution, not training time, limits the 64x64 model.
 """
 
 from __future__ import annotations
@@ -341,6 +355,9 @@ RULES: dict[str, Rule] = {
     "session14": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
         "Rule (session14): a measurement of more training (beyond the issue's 2 h); nothing is chosen, the "
         "shipped model stays.")),
+    "session15": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
+        "Rule (session15): a measurement of a 128x128 fine-tune (beyond the issue's 2 h and too slow for the "
+        "frame-rate bar on one thread); nothing is chosen, the shipped model stays.")),
 }
 
 

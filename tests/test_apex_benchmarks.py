@@ -112,8 +112,8 @@ def test_val_sweep_rules_name_known_settings_and_ask_for_the_margin():
 
 
 def test_step_time_writes_each_variant_and_restores_the_bf16_mode(tmp_path, monkeypatch):
-    """benchmarks/apex_step_time.py: one row per variant asked for, the CPU named, WORKCELL_BF16 and the
-    thread count as they were."""
+    """benchmarks/apex_step_time.py: one row per variant asked for (at its image size, with an inference time),
+    the CPU named, WORKCELL_BF16 and the thread count as they were."""
     import json
 
     import pytest
@@ -127,11 +127,13 @@ def test_step_time_writes_each_variant_and_restores_the_bf16_mode(tmp_path, monk
     import torch
 
     threads = torch.get_num_threads()
-    assert mod.main(["--variants", "fp32,fp32_threads2", "--steps", "1", "--warmup", "0", "--out", str(out)]) == 0
+    assert mod.main(["--variants", "fp32,fp32_threads2,fp32_128", "--steps", "1", "--warmup", "0", "--out", str(out)]) == 0
     res = json.loads(out.with_suffix(".json").read_text())
-    assert [(r["variant"], r["threads"]) for r in res["rows"]] == [("fp32", 1), ("fp32_threads2", 2)]
-    assert all(r["seconds_per_step_median"] > 0 for r in res["rows"]) and res["cpu"]
-    assert "| fp32_threads2 | 2 |" in out.with_suffix(".md").read_text()
+    assert [(r["variant"], r["threads"], r["image_size"]) for r in res["rows"]] == [
+        ("fp32", 1, 64), ("fp32_threads2", 2, 64), ("fp32_128", 1, 128)]
+    assert all(r["seconds_per_step_median"] > 0 and r["infer_ms_per_frame"] > 0 for r in res["rows"]) and res["cpu"]
+    md = out.with_suffix(".md").read_text()
+    assert "| fp32_threads2 | 64 | 2 |" in md and "| fp32_128 | 128 | 1 |" in md
     assert numerics.bf16_mode() == "auto" and torch.get_num_threads() == threads
     with pytest.raises(SystemExit):
         mod.main(["--variants", "fp16", "--out", str(out)])

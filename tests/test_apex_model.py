@@ -407,6 +407,28 @@ def test_train_init_reinit_restores_the_construction_init(tmp_path, capsys):
     assert rc != 0 and "no such submodule" in capsys.readouterr().err
 
 
+def test_train_init_from_another_image_size(tmp_path, capsys):
+    """--init with weights of another resolution (session 15's 128x128 fine-tune of 64x64 weights): the
+    convolutions carry over, the static background is re-set at the new size, and the background encoder's extra
+    layer starts new; weights of another architecture are still refused."""
+    from workcell.cli.main import main
+
+    base = ["train", "apex", "--config", "test", "--synthetic", "4", "--quiet", "--iterations", "1"]
+    assert main([*base, "--out", str(tmp_path / "a")]) == 0  # 32x32 (the test preset)
+    src = torch.load(tmp_path / "a" / "best.pt", weights_only=True)["state_dict"]
+    size, mod = 2 * get_preset("test").image_size, get_preset("test").image_size // 4
+    rc = main([*base, "--out", str(tmp_path / "b"), "--lr", "0", "--init", str(tmp_path / "a" / "best.pt"),
+               "--set", f"image_size={size}", "--set", f"bg_mod_size={mod}"])
+    assert rc == 0
+    sd = torch.load(tmp_path / "b" / "last.pt", weights_only=True)["state_dict"]
+    assert sd["background.static"].shape[-1] == size
+    shared = [k for k in src if k in sd and src[k].shape == sd[k].shape and not k.startswith("background.")]
+    assert shared and all(torch.equal(sd[k], src[k]) for k in shared)  # lr 0: carried over unchanged
+    assert any(k.startswith("background.enc.") and k not in src for k in sd)  # the new downsampling layer
+    rc = main([*base, "--out", str(tmp_path / "c"), "--init", str(tmp_path / "a" / "best.pt"), "--set", "feat_channels=24"])
+    assert rc != 0 and "do not fit this config" in capsys.readouterr().err
+
+
 def _filter_inputs(model, B=1):
     """Hand-made candidates for ``Apex._next_state``: P propagated + D discovered, all present (q = 0.9)."""
     cfg = model.cfg

@@ -152,11 +152,27 @@ def run(args: argparse.Namespace) -> int:
         print(f"resumed from {last} at iteration {it}")
     elif args.init is not None:
         ck = torch.load(args.init, map_location="cpu", weights_only=True)
-        missing, unexpected = model.load_state_dict(ck["state_dict"], strict=False)
+        state = dict(ck["state_dict"])
         new_heads = ("prop_where_head.", "prop_what_head.", "prior_prop_res.")  # modules a config switch adds (prop_residual)
-        bad = list(unexpected) + [k for k in missing if not k.startswith(new_heads)]
+        init_size = int(ck.get("config", {}).get("image_size", cfg.image_size))
+        own = model.state_dict()
+        misfit = [k for k, v in state.items() if k in own and own[k].shape != v.shape]
+        if init_size != cfg.image_size:
+            # another resolution (session 15: a 128x128 fine-tune of 64x64 weights): every convolution and glimpse
+            # works on normalised boxes and carries over; the static background image is re-set from the training
+            # frames at the new size (as a fresh run does), and the background encoder's extra downsampling layer
+            # starts as newly built. Keep bg_mod_size at the old H/4 so that its decoder carries over too.
+            misfit = [k for k in misfit if k != "background.static"]
+            new_heads = (*new_heads, "background.static", "background.enc.")
+            print(f"initialising a {cfg.image_size}x{cfg.image_size} model from {init_size}x{init_size} weights")
+        state = {k: v for k, v in state.items() if not (k in own and own[k].shape != v.shape)}
+        missing, unexpected = model.load_state_dict(state, strict=False)
+        bad = misfit + list(unexpected) + [k for k in missing if not k.startswith(new_heads)]
         if bad:
             raise CheckpointError(f"{args.init}: weights do not fit this config ({bad[:5]})")
+        if init_size != cfg.image_size:
+            frames = np.concatenate([v.rgb[:: max(1, v.rgb.shape[0] // 4)] for v in train_videos[:500]])[:2000]
+            model.background.init_static(torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0)
         fresh = dict(Apex(cfg).named_modules()) if args.reinit else {}
         for name in args.reinit:
             sub = dict(model.named_modules()).get(name)
