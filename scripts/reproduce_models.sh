@@ -64,9 +64,11 @@ case "$1" in
     # the shipped checkpoint is stage 2's last one
     $PY -m dreamup3d_perception.card --run runs/repro_dreamup3d_jit --which last --out models/dreamup3d_cpu_repro \
       --data data/tabletop --command "scripts/reproduce_models.sh dreamup3d"
-    # the inference options chosen on val (benchmarks/dreamup3d_val_sweep.py --settings session5); weights unchanged
+    # the inference options chosen on val (benchmarks/dreamup3d_val_sweep.py --settings session5) and, for the box
+    # rotation, on rearrangement episodes 20-39 (session 15, docs/dreamup3d.md); weights unchanged
     $PY -m dreamup3d_perception.checkpoint models/dreamup3d_cpu_repro --set voxels_infer=12 --set occupancy_threshold=0.8 \
-      --set completion_max_dist_m=0.05 --set completion_seeds=2 --set recon_occupancy_threshold=0.5
+      --set completion_max_dist_m=0.05 --set completion_seeds=2 --set recon_occupancy_threshold=0.5 \
+      --set box_rotation_from='"observed"'
     $WC evaluate data/tabletop --pred dreamup3d --option checkpoint=models/dreamup3d_cpu_repro/model.pt --option reconstruct=true \
       --split test -o reports/repro_dreamup3d_tabletop_test
     ;;
