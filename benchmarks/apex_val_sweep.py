@@ -200,7 +200,7 @@ thesis's 128x128 resolution lift the val score above the 64x64 model's, which is
 shipped model 0.507)? The shipped weights are fine-tuned at 128x128 (`--init models/apex_cpu/model.pt --set
 image_size=128 --set bg_mod_size=16`, the shipped stage 2's `--set`s, its lr 4e-4, `--set tau_start=0.5`, one
 thread, seed 0, fp32 on this AMD EPYC, `--keep-val-checkpoints --set val_every=200`, `--max-minutes 60`; about 700
-iterations at 5.1 s each, `benchmarks/results/apex_step_time.md`). Its weight files are scored with the shipped
+iterations at 5.1 s each, `benchmarks/results/apex_step_time_128.md`). Its weight files are scored with the shipped
 inference options on the 40 val videos (read at 128, the model's own size). It cannot be the `cpu` preset's model:
 the 64x64 stages already use the issue's 2 h, and at 128 the model alone takes 65 ms per frame on one thread (the
 frame-rate bar is 50 ms). Nothing is chosen and the test split is not run. A score well above the shipped model's

@@ -105,6 +105,12 @@ def _overrides(args: argparse.Namespace) -> dict:
     return o
 
 
+def _init_static_background(model: Apex, train_videos: list[Video]) -> None:
+    """The static background: the per-pixel median of (up to 2000) training frames (no labels involved)."""
+    frames = np.concatenate([v.rgb[:: max(1, v.rgb.shape[0] // 4)] for v in train_videos[:500]])[:2000]
+    model.background.init_static(torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0)
+
+
 def run(args: argparse.Namespace) -> int:
     cfg = get_preset(args.config, **_overrides(args))
     device = resolve_device(getattr(args, "device", "cpu"))
@@ -156,23 +162,22 @@ def run(args: argparse.Namespace) -> int:
         new_heads = ("prop_where_head.", "prop_what_head.", "prior_prop_res.")  # modules a config switch adds (prop_residual)
         init_size = int(ck.get("config", {}).get("image_size", cfg.image_size))
         own = model.state_dict()
-        misfit = [k for k, v in state.items() if k in own and own[k].shape != v.shape]
+        misfit = {k for k, v in state.items() if k in own and own[k].shape != v.shape}
+        state = {k: v for k, v in state.items() if k not in misfit}
         if init_size != cfg.image_size:
             # another resolution (session 15: a 128x128 fine-tune of 64x64 weights): every convolution and glimpse
             # works on normalised boxes and carries over; the static background image is re-set from the training
             # frames at the new size (as a fresh run does), and the background encoder's extra downsampling layer
             # starts as newly built. Keep bg_mod_size at the old H/4 so that its decoder carries over too.
-            misfit = [k for k in misfit if k != "background.static"]
+            misfit.discard("background.static")
             new_heads = (*new_heads, "background.static", "background.enc.")
             print(f"initialising a {cfg.image_size}x{cfg.image_size} model from {init_size}x{init_size} weights")
-        state = {k: v for k, v in state.items() if not (k in own and own[k].shape != v.shape)}
         missing, unexpected = model.load_state_dict(state, strict=False)
-        bad = misfit + list(unexpected) + [k for k in missing if not k.startswith(new_heads)]
+        bad = sorted(misfit) + list(unexpected) + [k for k in missing if not k.startswith(new_heads)]
         if bad:
             raise CheckpointError(f"{args.init}: weights do not fit this config ({bad[:5]})")
         if init_size != cfg.image_size:
-            frames = np.concatenate([v.rgb[:: max(1, v.rgb.shape[0] // 4)] for v in train_videos[:500]])[:2000]
-            model.background.init_static(torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0)
+            _init_static_background(model, train_videos)
         fresh = dict(Apex(cfg).named_modules()) if args.reinit else {}
         for name in args.reinit:
             sub = dict(model.named_modules()).get(name)
@@ -183,9 +188,7 @@ def run(args: argparse.Namespace) -> int:
             sub.load_state_dict(fresh[name].state_dict())
         print(f"initialised from {args.init}" + (f", re-initialised {', '.join(args.reinit)}" if args.reinit else ""))
     else:
-        # the static background: per-pixel median of (up to 2000) training frames (no labels involved)
-        frames = np.concatenate([v.rgb[:: max(1, v.rgb.shape[0] // 4)] for v in train_videos[:500]])[:2000]
-        model.background.init_static(torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0)
+        _init_static_background(model, train_videos)
     model.to(device)
     if device.type != "cpu":
         print(f"training on {device} ({torch.cuda.get_device_name(device)})")
