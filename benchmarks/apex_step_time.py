@@ -77,15 +77,10 @@ def time_variant(variant: str, steps: int, warmup: int) -> dict:
             "infer_ms_per_frame": float(infer_ms), "steps": steps, "warmup": warmup}
 
 
-def _shown(path: Path) -> str:
-    """A path as a command line in the repo would give it (relative to the repo where it lies inside)."""
-    try:
-        return str(path.resolve().relative_to(REPO))
-    except ValueError:
-        return str(path)
-
 
 def main(argv: list[str] | None = None) -> int:
+    from workcell.paths import repo_relative
+
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated: {', '.join(VARIANTS)}")
     p.add_argument("--steps", type=int, default=10, help="timed steps per variant (after the warm-up)")
@@ -114,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.with_suffix(".json").write_text(json.dumps(res, indent=2) + "\n")
     base = next((r["seconds_per_step_median"] for r in rows if r["variant"] == "fp32"), None)
     default_out = REPO / "benchmarks" / "results" / "apex_step_time"
-    out_arg = "" if args.out.resolve() == default_out else f" --out {_shown(args.out)}"
+    out_arg = "" if args.out.resolve() == default_out else f" --out {repo_relative(args.out)}"
     md = ["# APEX training step time", "",
           f"Command: `python benchmarks/apex_step_time.py --variants {','.join(variants)} --steps {args.steps} "
           f"--warmup {args.warmup}{out_arg}`. CPU: {res['cpu']}, {res['cores']} cores, bf16 kernels: "

@@ -97,3 +97,32 @@ def test_every_four_object_episode_finds_graspable_layouts():
             goal_seed, start_seed = choose_layouts(wc, task, task.episode_seed(i), cfg)
             for s in (goal_seed, start_seed):
                 assert layout_graspable(wc.reset(seed=s, names=list(task.objects)), cfg)
+
+
+def test_rearrange_failures_tallies_failed_steps_and_endings(tmp_path):
+    """benchmarks/rearrange_failures.py: failed steps counted by reason, endings other than done by message, per task;
+    a perception without a row is refused."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    import pytest
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "rearrange_failures.py"
+    spec = importlib.util.spec_from_file_location("rearrange_failures", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    eps = [{"status": "done", "message": "every matched object is at its goal",
+            "steps": ["place 1: ok", "place 2: failed grasp_missed (x)", "place 2: ok"]},
+           {"status": "stuck", "message": "no buffer place is free",
+            "steps": ["buffer 3: failed collision (y)", "place 4: failed grasp_missed (x)"]}]
+    result = {"rows": [{"perception": "dreamup3d", "tasks": {"two_objects": {"per_episode": eps}}}]}
+    src = tmp_path / "r.json"
+    src.write_text(json.dumps(result))
+    assert mod.main([str(src), "--out", str(tmp_path / "f")]) == 0
+    t = json.loads((tmp_path / "f.json").read_text())["tasks"]["two_objects"]
+    assert t["failed_steps"] == {"grasp_missed (x)": 2, "collision (y)": 1}
+    assert t["endings"] == {"stuck: no buffer place is free": 1} and t["episodes"] == {"all": 2}
+    assert "| grasp_missed (x) | 2 |" in (tmp_path / "f.md").read_text()
+    with pytest.raises(SystemExit):
+        mod.main([str(src), "--perception", "apex", "--out", str(tmp_path / "g")])
