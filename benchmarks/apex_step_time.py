@@ -47,8 +47,9 @@ def time_variant(variant: str, steps: int, warmup: int) -> dict:
     os.environ[numerics.BF16_ENV] = "on" if variant == "bf16" else "off"
     numerics.bf16_mode.cache_clear()
     torch.manual_seed(0)
-    size = 128 if variant.startswith("fp32_128") else load_model(SHIPPED).cfg.image_size
-    cfg = replace(load_model(SHIPPED).cfg, bf16=True, threads=threads, image_size=size).validate()
+    shipped = load_model(SHIPPED).cfg
+    size = 128 if variant.startswith("fp32_128") else shipped.image_size
+    cfg = replace(shipped, bf16=True, threads=threads, image_size=size).validate()
     model = Apex(cfg).train()
     if variant == "channels_last":
         model = model.to(memory_format=torch.channels_last)
