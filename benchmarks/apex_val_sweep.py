@@ -29,6 +29,9 @@
         --out benchmarks/results/apex_val_select_session13b
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session15 \
         --checkpoints $(ls runs/apex_s15_128/val_0*.pt | paste -sd,) --out benchmarks/results/apex_val_select_session15
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session16 \
+        --checkpoints $(ls runs/apex_s15_128/val_0*.pt | awk -F'val_|[.]pt' '$2 >= 800' | paste -sd,) \
+        --out benchmarks/results/apex_val_select_session16
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session14 \
         --checkpoints $(ls runs/apex_s14*/val_0*.pt | awk -F'val_|[.]pt' '$2 % 1000 == 0' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session14
@@ -205,6 +208,15 @@ inference options on the 40 val videos (read at 128, the model's own size). It c
 the 64x64 stages already use the issue's 2 h, and at 128 the model alone takes 65 ms per frame on one thread (the
 frame-rate bar is 50 ms). Nothing is chosen and the test split is not run. A score well above the shipped model's
 after so few iterations says resolution, not training time, limits the 64x64 model.
+
+`--rule session16` (fixed in session 16 before the run was resumed): a measurement, not a candidate. Session 15's
+128x128 fine-tune climbed about 0.01 per 200 iterations and stopped 0.04 below the shipped model. Where does the
+curve go? The same run is continued (`--resume`, the same preset and `--set`s, one thread, jemalloc,
+`--max-minutes 110`, about 1,200 more iterations) and its weight files from iteration 800 on are scored with
+the shipped inference options on the 40 val videos. Nothing is chosen and the test split is not run, for
+session 15's reasons (beyond the 2 h; 65 ms per frame on one thread). If the last file scores above the shipped
+model's 0.625, a 128x128 run is worth an accelerator's time (`scripts/device_train_apex.sh`'s r128); if it is
+still below, the 64x64 model's shortfall is not the resolution alone.
 """
 
 from __future__ import annotations
@@ -358,6 +370,9 @@ RULES: dict[str, Rule] = {
     "session15": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
         "Rule (session15): a measurement of a 128x128 fine-tune (beyond the issue's 2 h and too slow for the "
         "frame-rate bar on one thread); nothing is chosen, the shipped model stays.")),
+    "session16": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
+        "Rule (session16): a measurement, session 15's 128x128 fine-tune continued; nothing is chosen, the "
+        "shipped model stays.")),
 }
 
 
