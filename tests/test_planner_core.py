@@ -7,6 +7,7 @@ the object it was asked to move, or fails on purpose.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -34,11 +35,14 @@ WS = WorkspaceConfig(x_min=0.3, x_max=0.7, y_min=-0.3, y_max=0.3, robot_base_xy=
 NO_HAND = HandConfig(enabled=False)  # footprint-only tests of the policy logic
 
 
-def obj(name: str, x: float, y: float, yaw: float = 0.0, latent=None, ext=(0.06, 0.06), period=math.pi) -> SceneObject:
+def obj(name: str, x: float, y: float, yaw: float = 0.0, latent=None, ext=(0.06, 0.06), period=math.pi,
+        any_grasp: bool | None = None) -> SceneObject:
+    """A test object; one with yaw period 0 is a known symmetric one (any grasp direction) unless told."""
     if latent is None:
         latent = np.eye(8)[sum(map(ord, name)) % 8]
     return SceneObject(id=name, position=np.array([x, y, 0.05]), yaw=yaw, extent=np.array(ext), height=0.1,
-                       latent=np.asarray(latent, np.float32), yaw_period=period)
+                       latent=np.asarray(latent, np.float32), yaw_period=period,
+                       any_grasp=period == 0.0 if any_grasp is None else any_grasp)
 
 
 # --- matching -------------------------------------------------------------------------------
@@ -172,9 +176,7 @@ class ToyWorld:
             return PickPlaceOutcome(success=False, failure="grasp_missed", message="scripted failure")
         o = self.objects[name]
         yaw = o.yaw + (yaw_of_quaternion(req.place_pose.quaternion) - yaw_of_quaternion(req.pick_pose.quaternion))
-        self.objects[name] = SceneObject(id=o.id, position=np.array([*req.place_pose.position[:2], o.position[2]]),
-                                         yaw=yaw, extent=o.extent, height=o.height, latent=o.latent,
-                                         yaw_period=o.yaw_period)
+        self.objects[name] = replace(o, position=np.array([*req.place_pose.position[:2], o.position[2]]), yaw=yaw)
         return PickPlaceOutcome(success=True)
 
 
@@ -240,6 +242,25 @@ def test_a_neighbour_in_the_way_of_the_hand_is_moved_to_the_buffer_first():
     world = ToyWorld(current)
     res = Rearranger(world, world, cfg).run(Goal(goal))
     assert res.status == "done" and [s.object_id for s in res.steps] == ["can", "box", "can"]
+
+
+def test_a_box_that_only_looks_square_is_checked_at_the_one_grasp_direction_the_robot_uses():
+    """Session 16: the robot grasps an object it does not know to be symmetric across the narrower side of the
+    box it is sent, so a perceived near-square box (yaw period 0) has no other direction to escape a neighbour."""
+    e = np.eye(4)
+    # fingers close across the 0.07 m side (along y): a tall can 0.09 m away along y is in the way of that grasp
+    # only; turned by 45 degrees or more the hand would miss it
+    brick = obj("brick", 0.50, 0.0, latent=e[0], ext=(0.078, 0.07), period=0.0, any_grasp=False)
+    can = obj("can", 0.50, 0.09, latent=e[1], ext=(0.066, 0.066), period=0.0)
+    cfg = PlannerConfig(workspace=WS)
+    assert pick_blockers(0, [brick, can], cfg) == [1]
+    assert pick_blockers(0, [replace(brick, any_grasp=True), can], cfg) == []  # a known symmetric object: any direction
+    from workcell.records import ObjectState, Pose, Symmetry
+    pose = Pose(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+    can_gt = ObjectState("tomato_soup_can", "tomato_soup_can", pose, np.array([0.066, 0.066, 0.1]), 1, Symmetry.Z)
+    box_gt = ObjectState("foam_brick", "foam_brick", pose, np.array([0.05, 0.075, 0.05]), 2, Symmetry.NONE)
+    assert SceneObject.from_state(can_gt, np.ones(2)).any_grasp  # the oracle knows the can's symmetry
+    assert not SceneObject.from_state(box_gt, np.ones(2)).any_grasp
 
 
 def test_detections_not_resting_on_the_table_are_ignored():
