@@ -158,6 +158,20 @@ def test_all_goals_blocked_moves_a_blocker_to_a_free_buffer_place():
                                       rectangle_corners(g.xy, g.yaw, g.extent))
 
 
+def test_an_object_in_the_buffer_may_go_back_after_its_last_allowed_move():
+    """Session 16: a placed object moved aside for another used up its moves in the buffer and was left there."""
+    e = np.eye(4)
+    current = [obj("a", 0.32, 0.25, latent=e[0])]  # waiting in a buffer place
+    goal = [obj("A", 0.5, 0.0, latent=e[0])]
+    cfg = PlannerConfig(hand=NO_HAND, workspace=WS)
+    match = match_objects(current, goal, cfg.match)
+    spent = PolicyState(moves={"A": cfg.max_moves_per_object})
+    assert decide(current, goal, match, spent, cfg).kind is ActionKind.STUCK  # the move cap holds elsewhere
+    waiting = PolicyState(moves={"A": cfg.max_moves_per_object}, buffered={"A"})
+    act = decide(current, goal, match, waiting, cfg)
+    assert act.kind is ActionKind.PLACE and act.current == 0
+
+
 class ToyWorld:
     """Objects on a plane; the robot moves the object nearest the pick pose, or fails on purpose."""
 

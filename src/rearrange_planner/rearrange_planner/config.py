@@ -139,7 +139,8 @@ class PlannerConfig:
         0 means 3 x (number of goal objects) + 2.
     max_retries: failed attempts allowed per object before the planner gives up on it.
     max_moves_per_object: successful moves allowed per object (stops endless re-placing when
-        perception noise keeps an object just outside the tolerance).
+        perception noise keeps an object just outside the tolerance). An object waiting in the buffer
+        may always make one more, back towards its goal.
     neighbour_radius_m: after a collision while picking or placing an object, the nearest other
         object whose centre is within this distance is moved to the buffer before the retry.
     """
