@@ -258,17 +258,18 @@ def test_a_neighbour_in_the_way_of_the_hand_is_moved_to_the_buffer_first():
     assert res.status == "done" and [s.object_id for s in res.steps] == ["can", "box", "can"]
 
 
-def test_a_box_that_only_looks_square_is_checked_at_the_one_grasp_direction_the_robot_uses():
-    """Session 16: the robot grasps an object it does not know to be symmetric across the narrower side of the
+def test_a_box_that_only_looks_square_can_be_checked_at_the_one_grasp_direction_the_robot_uses():
+    """Session 16 (an option, not the default): the robot grasps an object it does not know to be symmetric across the narrower side of the
     box it is sent, so a perceived near-square box (yaw period 0) has no other direction to escape a neighbour."""
     e = np.eye(4)
     # fingers close across the 0.07 m side (along y): a tall can 0.09 m away along y is in the way of that grasp
     # only; turned by 45 degrees or more the hand would miss it
     brick = obj("brick", 0.50, 0.0, latent=e[0], ext=(0.078, 0.07), period=0.0, any_grasp=False)
     can = obj("can", 0.50, 0.09, latent=e[1], ext=(0.066, 0.066), period=0.0)
-    cfg = PlannerConfig(workspace=WS)
+    cfg = PlannerConfig(workspace=WS, hand=HandConfig(square_any_direction=False))
     assert pick_blockers(0, [brick, can], cfg) == [1]
     assert pick_blockers(0, [replace(brick, any_grasp=True), can], cfg) == []  # a known symmetric object: any direction
+    assert pick_blockers(0, [brick, can], PlannerConfig(workspace=WS)) == []  # the default: any direction (not kept)
     from workcell.records import ObjectState, Pose, Symmetry
     pose = Pose(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
     can_gt = ObjectState("tomato_soup_can", "tomato_soup_can", pose, np.array([0.066, 0.066, 0.1]), 1, Symmetry.Z)

@@ -129,6 +129,11 @@ class HandConfig:
     grasp_depth: float = 0.035
     margin: float = 0.015
     symmetric_directions: int = 8  # grasp directions tried for objects whose yaw does not matter
+    # a perceived object whose box looks square (yaw period 0) is checked at all symmetric_directions (True,
+    # shipped) or only at the one the robot uses unless it is known to be symmetric (False; session 16: on the
+    # selection block it gave DreamUp3D +2 successful episodes of 60, geometric +3; the rule asked +3 for
+    # DreamUp3D, so it is not the default; docs/rearrange.md "Session 16")
+    square_any_direction: bool = True
 
 
 @dataclass(frozen=True)

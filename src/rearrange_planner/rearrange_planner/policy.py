@@ -84,13 +84,14 @@ def blockers_of(
 def grasp_directions(obj: SceneObject, yaw: float, hand: HandConfig) -> list[float]:
     """Finger-axis angles (world) a top-down grasp of ``obj`` at heading ``yaw`` may use.
 
-    The fingers close across the narrower footprint side; an object known to be rotationally
-    symmetric (``obj.any_grasp``) may be grasped from any of ``hand.symmetric_directions``
-    directions. A perceived object whose box only looks square (yaw_period 0) gets the one
-    direction the robot will use for it (session 16: the planner had found room for the hand at
-    some other angle, the robot refused the pick or place).
+    The fingers close across the narrower footprint side; an object whose yaw does not matter
+    (yaw_period 0) may be grasped from any of ``hand.symmetric_directions`` directions. With
+    ``hand.square_any_direction`` False only an object known to be rotationally symmetric
+    (``obj.any_grasp``) may: a perceived one whose box only looks square gets the one direction the
+    robot will use for it (session 16: the robot refused picks and places the planner had found room
+    for at another angle; measured, not the default).
     """
-    if obj.yaw_period <= 0 and obj.any_grasp:
+    if obj.yaw_period <= 0 and (obj.any_grasp or hand.square_any_direction):
         n = max(hand.symmetric_directions, 1)
         return [k * math.pi / n for k in range(n)]
     return [yaw if obj.extent[0] <= obj.extent[1] else yaw + math.pi / 2]
