@@ -32,6 +32,8 @@
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session16 \
         --checkpoints $(ls runs/apex_s15_128/val_0*.pt | awk -F'val_|[.]pt' '$2 >= 800' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session16
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session17 \
+        --checkpoints $(ls runs/apex_s17_128/val_0*.pt | paste -sd,) --out benchmarks/results/apex_val_select_session17
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session14 \
         --checkpoints $(ls runs/apex_s14*/val_0*.pt | awk -F'val_|[.]pt' '$2 % 1000 == 0' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session14
@@ -217,6 +219,16 @@ the shipped inference options on the 40 val videos. Nothing is chosen and the te
 session 15's reasons (beyond the 2 h; 65 ms per frame on one thread). If the last file scores above the shipped
 model's 0.625, a 128x128 run is worth an accelerator's time (`scripts/device_train_apex.sh`'s r128); if it is
 still below, the 64x64 model's shortfall is not the resolution alone.
+Not run: session 16's machine was shut down before the resumed run ended, and `runs/apex_s15_128` went with it.
+
+`--rule session17` (fixed in session 17 before its run): session 16's measurement redone from the start, since
+session 15's run directory is gone. Session 15's command again (`--init models/apex_cpu/model.pt --set
+image_size=128 --set bg_mod_size=16`, the shipped stage 2's `--set`s, `--set tau_start=0.5`, lr 4e-4, seed 0,
+jemalloc, `--keep-val-checkpoints --set val_every=200 --set val_videos=10`) into `runs/apex_s17_128`, with
+`--max-minutes` as long as the session leaves (about 80 min). All its weight files are scored with the shipped
+inference options on the 40 val videos. Nothing is chosen and the test split is not run (session 15's reasons).
+Two readings: files up to iteration 600 against session 15's (does the run repeat?), and files after 600 against
+the shipped model's 0.625 (where does the curve go?), with session 16's conclusions.
 """
 
 from __future__ import annotations
@@ -373,6 +385,9 @@ RULES: dict[str, Rule] = {
     "session16": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
         "Rule (session16): a measurement, session 15's 128x128 fine-tune continued; nothing is chosen, the "
         "shipped model stays.")),
+    "session17": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
+        "Rule (session17): a measurement, session 15's 128x128 fine-tune run again for longer; nothing is chosen, "
+        "the shipped model stays.")),
 }
 
 
