@@ -159,7 +159,7 @@ def test_all_goals_blocked_moves_a_blocker_to_a_free_buffer_place():
 
 
 def test_an_object_in_the_buffer_may_go_back_after_its_last_allowed_move():
-    """Session 16: a placed object moved aside for another used up its moves in the buffer and was left there."""
+    """With buffer_return. Session 16: a placed object moved aside for another used up its moves in the buffer and was left there."""
     e = np.eye(4)
     current = [obj("a", 0.32, 0.25, latent=e[0])]  # waiting in a buffer place
     goal = [obj("A", 0.5, 0.0, latent=e[0])]
@@ -168,7 +168,8 @@ def test_an_object_in_the_buffer_may_go_back_after_its_last_allowed_move():
     spent = PolicyState(moves={"A": cfg.max_moves_per_object})
     assert decide(current, goal, match, spent, cfg).kind is ActionKind.STUCK  # the move cap holds elsewhere
     waiting = PolicyState(moves={"A": cfg.max_moves_per_object}, buffered={"A"})
-    act = decide(current, goal, match, waiting, cfg)
+    assert decide(current, goal, match, waiting, cfg).kind is ActionKind.STUCK  # the option is off by default
+    act = decide(current, goal, match, waiting, replace(cfg, buffer_return=True))
     assert act.kind is ActionKind.PLACE and act.current == 0
 
 

@@ -52,6 +52,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--square-grasp", choices=("any", "robot"), default="any",
                         help="hand check of a perceived object whose box looks square: at any of 8 directions (default) "
                              "or only at the one the robot uses unless it is known to be symmetric (session 16, measured)")
+    parser.add_argument("--buffer-return", action="store_true",
+                        help="an object waiting in the buffer may always move once more, past the move cap "
+                             "(PlannerConfig.buffer_return; session 16/17, measured, off by default)")
     parser.add_argument("--checkpoint", default="", help="checkpoint for the learned perception (default: shipped)")
     parser.add_argument("--out", default=str(DEFAULT_OUT), help="output path without suffix (.json and .md are written)")
     parser.add_argument("--no-merge", action="store_true", help="do not keep rows of other perceptions from the old file")
@@ -170,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise ConfigError("--episodes must be >= 1")
     config = PlannerConfig(tolerance=ToleranceConfig(), max_steps=args.max_steps,
-                           hand=HandConfig(square_any_direction=args.square_grasp == "any"))
+                           hand=HandConfig(square_any_direction=args.square_grasp == "any"),
+                           buffer_return=args.buffer_return)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     json_path, md_path = out.with_suffix(".json"), out.with_suffix(".md")

@@ -144,8 +144,10 @@ class PlannerConfig:
         0 means 3 x (number of goal objects) + 2.
     max_retries: failed attempts allowed per object before the planner gives up on it.
     max_moves_per_object: successful moves allowed per object (stops endless re-placing when
-        perception noise keeps an object just outside the tolerance). An object waiting in the buffer
-        may always make one more, back towards its goal.
+        perception noise keeps an object just outside the tolerance).
+    buffer_return: an object waiting in the buffer may always make one more move, past the cap (session
+        16/17: on the selection block it gave DreamUp3D +1 successful episode of 60, geometric +4; the rule
+        asked +3 for DreamUp3D, so it is off by default; docs/rearrange.md "Session 16").
     neighbour_radius_m: after a collision while picking or placing an object, the nearest other
         object whose centre is within this distance is moved to the buffer before the retry.
     """
@@ -157,6 +159,7 @@ class PlannerConfig:
     max_steps: int = 0
     max_retries: int = 2
     max_moves_per_object: int = 3
+    buffer_return: bool = False
     neighbour_radius_m: float = 0.2
 
     def __post_init__(self) -> None:

@@ -307,10 +307,10 @@ def decide(
         return Action(ActionKind.DONE, reason="every matched object is at its goal")
 
     def movable(key: str) -> bool:
-        # an object waiting in the buffer may always go back (session 16: a placed object moved aside to make
-        # room for another used up its moves there and was left in the buffer)
+        # with config.buffer_return an object waiting in the buffer may always go back (session 16: a placed object
+        # moved aside to make room for another used up its moves there and was left in the buffer)
         return key not in state.given_up and (state.moves.get(key, 0) < config.max_moves_per_object
-                                               or key in state.buffered)
+                                               or (config.buffer_return and key in state.buffered))
 
     workable = [m for m in pending if movable(goal[m.goal].id)]
     if not workable:
