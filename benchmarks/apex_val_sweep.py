@@ -351,6 +351,14 @@ class Rule(NamedTuple):
 
 SESSION5 = tuple(n for n in SETTINGS if n == "train" or n.startswith(("mass", "pres")))  # --settings all (session 5)
 SHIPPED_READ = ("shipped_read",)  # each new checkpoint read with the shipped inference options (session 10c on)
+
+
+def _measurement(name: str, what: str) -> Rule:
+    """A rule that scores new checkpoints with the shipped read and chooses nothing (the shipped model stays)."""
+    return Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
+        f"Rule ({name}): {what}; nothing is chosen, the shipped model stays."))
+
+
 # session11b and session11d were declared but never scored (module docstring), so they have no entry
 RULES: dict[str, Rule] = {
     "session5": Rule("sweep", SESSION5, choose, lambda r, c: f"Rule: fewest ID switches per video with arm rate >= {ARM} and "
@@ -370,24 +378,16 @@ RULES: dict[str, Rule] = {
     "session11c": Rule("settings", ("as_is", "sigma0.5", "sigma0.7", "sigma1.4"), _margin_over_as_is,
                        _best_of_text),
     "session11e": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
-    "session11f": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
-        "Rule (session11f): a measurement of the spread between seeds; nothing is chosen, the shipped model stays.")),
+    "session11f": _measurement("session11f", "a measurement of the spread between seeds"),
     "device1": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
     "session12": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
     "session13": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
     "session13b": Rule("checkpoints", SHIPPED_READ, choose_with_margin, _margin_text),
-    "session14": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
-        "Rule (session14): a measurement of more training (beyond the issue's 2 h); nothing is chosen, the "
-        "shipped model stays.")),
-    "session15": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
-        "Rule (session15): a measurement of a 128x128 fine-tune (beyond the issue's 2 h and too slow for the "
-        "frame-rate bar on one thread); nothing is chosen, the shipped model stays.")),
-    "session16": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
-        "Rule (session16): a measurement, session 15's 128x128 fine-tune continued; nothing is chosen, the "
-        "shipped model stays.")),
-    "session17": Rule("checkpoints", SHIPPED_READ, lambda rows: "shipped:as_is", lambda r, c: (
-        "Rule (session17): a measurement, session 15's 128x128 fine-tune run again for longer; nothing is chosen, "
-        "the shipped model stays.")),
+    "session14": _measurement("session14", "a measurement of more training (beyond the issue's 2 h)"),
+    "session15": _measurement("session15", "a measurement of a 128x128 fine-tune (beyond the issue's 2 h and too "
+                              "slow for the frame-rate bar on one thread)"),
+    "session16": _measurement("session16", "a measurement, session 15's 128x128 fine-tune continued"),
+    "session17": _measurement("session17", "a measurement, session 15's 128x128 fine-tune run again for longer"),
 }
 
 
