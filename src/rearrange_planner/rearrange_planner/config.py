@@ -132,7 +132,8 @@ class HandConfig:
     # a perceived object whose box looks square (yaw period 0) is checked at all symmetric_directions (True,
     # shipped) or only at the one the robot uses unless it is known to be symmetric (False; session 16: on the
     # selection block it gave DreamUp3D +2 successful episodes of 60, geometric +3; the rule asked +3 for
-    # DreamUp3D, so it is not the default; docs/rearrange.md "Session 16")
+    # DreamUp3D, so it is not the default; with PlannerConfig.buffer_return, session 17: +1; docs/rearrange.md
+    # "Session 16")
     square_any_direction: bool = True
 
 
@@ -147,7 +148,8 @@ class PlannerConfig:
         perception noise keeps an object just outside the tolerance).
     buffer_return: an object waiting in the buffer may always make one more move, past the cap (session
         16/17: on the selection block it gave DreamUp3D +1 successful episode of 60, geometric +4; the rule
-        asked +3 for DreamUp3D, so it is off by default; docs/rearrange.md "Session 16").
+        asked +3 for DreamUp3D, so it is off by default; with HandConfig.square_any_direction False, session
+        17: +1; docs/rearrange.md "Session 16").
     neighbour_radius_m: after a collision while picking or placing an object, the nearest other
         object whose centre is within this distance is moved to the buffer before the retry.
     """
