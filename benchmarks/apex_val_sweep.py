@@ -34,6 +34,7 @@
         --out benchmarks/results/apex_val_select_session16
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session17 \
         --checkpoints $(ls runs/apex_s17_128/val_0*.pt | paste -sd,) --out benchmarks/results/apex_val_select_session17
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session18 --out benchmarks/results/apex_val_merge_session18
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session14 \
         --checkpoints $(ls runs/apex_s14*/val_0*.pt | awk -F'val_|[.]pt' '$2 % 1000 == 0' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session14
@@ -229,6 +230,22 @@ jemalloc, `--keep-val-checkpoints --set val_every=200 --set val_videos=10`) into
 inference options on the 40 val videos. Nothing is chosen and the test split is not run (session 15's reasons).
 Two readings: files up to iteration 600 against session 15's (does the run repeat?), and files after 600 against
 the shipped model's 0.625 (where does the curve go?), with session 16's conclusions.
+(Found in session 18: session 17's machine had generated the val split with 200 videos, not the 40 of sessions
+5-15, so its sweeps scored 200; the shipped model's 0.614 there is on 200 videos; on the first 40 it scores 0.625.)
+
+`--rule session18` (fixed in session 18 before any val video was scored with it; the candidate colour distances
+were read off 30 TRAIN videos, where 41 % of the touching pairs of segments of one object and 60 % of those of the
+arm lie within 0.2, against 8 % of the pairs of different things): fragments merged in the published labels
+(`ApexConfig.merge_colour`, an inference-only post-process, not the thesis's: two present foreground segments
+touching along at least `merge_min_border` = 4 pixel edges at 128x128 whose mean frame colours differ by at most
+`merge_colour` become one segment under the older track id). Why: on val, objects over 800 pixels are split into
+3 labels on average (session 10's error count), and the arm into several components, each a false positive
+against the objects-only tracking ground truth. Candidates: the shipped model as it is (`as_is`) and the same
+weights with `merge_colour` 0.1 / 0.2 / 0.3 (`merge0.1`, `merge0.2`, `merge0.3`), scored on all 200 videos of this
+machine's val split (`workcell dataset generate pushing --split val --scenes 200`; sessions 5-15 scored the first
+40). The highest-scoring of the three replaces `as_is` only with the session-11 margin (score at least 0.01 above,
+MOTA at most 5 below, arm rate >= 0.8, at most 1 ID switch per video); the frame-rate bar is then measured, and the
+test split is run once with the setting chosen here.
 """
 
 from __future__ import annotations
@@ -259,6 +276,7 @@ SETTINGS: dict[str, dict[str, float | str]] = {
     "slots10": {"max_objects": 10},  # carried slots P at inference (session 11), the checkpoint's other options
     "slots12": {"max_objects": 12},
     **{f"sigma{k}": {"readout_sigma_scale": k} for k in (0.5, 0.7, 1.4)},  # the 128x128 read's temperature (11c)
+    **{f"merge{d}": {"merge_colour": d, "merge_min_border": 4} for d in (0.1, 0.2, 0.3)},  # fragments merged (18)
 }
 MARGIN, MOTA_DROP, WORSE = 0.01, 5.0, 0.005  # --rule session10 / session10b
 COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
@@ -388,6 +406,7 @@ RULES: dict[str, Rule] = {
                               "slow for the frame-rate bar on one thread)"),
     "session16": _measurement("session16", "a measurement, session 15's 128x128 fine-tune continued"),
     "session17": _measurement("session17", "a measurement, session 15's 128x128 fine-tune run again for longer"),
+    "session18": Rule("settings", ("as_is", "merge0.1", "merge0.2", "merge0.3"), _margin_over_as_is, _best_of_text),
 }
 
 
@@ -444,7 +463,8 @@ def main(argv: list[str] | None = None) -> int:
         vids = [v.name for v in folder.videos]
         opts = {"checkpoint": shown(ck), "max_objects": model.cfg.max_objects, "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass,
                 "readout": model.cfg.readout, "readout_size": model.cfg.readout_size, "readout_local": model.cfg.readout_local,
-                "readout_sigma_scale": model.cfg.readout_sigma_scale}
+                "readout_sigma_scale": model.cfg.readout_sigma_scale, "merge_colour": model.cfg.merge_colour,
+                "merge_min_border": model.cfg.merge_min_border}
         rows[row] = {"options": opts if args.rule != "session5" else SETTINGS[n],
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])

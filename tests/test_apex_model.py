@@ -632,3 +632,31 @@ def _recording_step(step, seen):
         return step(*args, **kwargs)
 
     return wrapped
+
+
+def test_merge_segments_joins_touching_fragments_of_one_colour():
+    import dataclasses
+
+    from apex_tracker.model import merge_segments
+
+    cfg = dataclasses.replace(get_preset("test"), merge_colour=0.15, merge_min_border=3).validate()
+    # components 1 and 2: two halves of one red block (shades 0.05 apart) touching along 6 edges; component 3: a
+    # white block touching 2 along 6 edges; component 4: red, but apart from the others
+    comp = torch.zeros(1, 10, 12, dtype=torch.long)
+    comp[0, 2:8, 1:4], comp[0, 2:8, 4:6], comp[0, 2:8, 6:9], comp[0, 0:2, 10:12] = 1, 2, 3, 4
+    frame = torch.zeros(1, 3, 10, 12)
+    frame[0, 0][comp[0] == 1], frame[0, 0][comp[0] == 2], frame[0, 0][comp[0] == 4] = 0.8, 0.85, 0.8
+    frame[0, :, comp[0] == 3] = 0.9
+    ids = torch.tensor([[7, 3, 5, 9]])  # track ids of components 1..4
+    merged = merge_segments(comp, frame, ids, cfg)
+    assert torch.equal(merged[0][comp[0] == 1].unique(), torch.tensor([2]))  # joined under the older track (id 3)
+    assert torch.equal(merged[0][comp[0] == 2].unique(), torch.tensor([2]))
+    assert torch.equal(merged[0][comp[0] == 3].unique(), torch.tensor([3]))  # another colour: kept apart
+    assert torch.equal(merged[0][comp[0] == 4].unique(), torch.tensor([4]))  # the same colour, not touching
+    assert torch.equal(merged[0][comp[0] == 0].unique(), torch.tensor([0]))
+    # a border shorter than merge_min_border joins nothing; merge_colour 0 (the default) is off in read_labels
+    assert torch.equal(merge_segments(comp, frame, ids, dataclasses.replace(cfg, merge_min_border=7)), comp)
+    assert get_preset("test").merge_colour == 0.0
+    for bad in ({"merge_colour": -0.1}, {"merge_min_border": 0}):
+        with pytest.raises(ConfigError):
+            dataclasses.replace(get_preset("test"), **bad).validate()

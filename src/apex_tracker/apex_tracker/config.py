@@ -67,6 +67,13 @@ class ApexConfig:
     # the readout at readout_size only, a temperature of the posterior: < 1 lets colour weigh more than the upsampled
     # mixing weights at label borders. Training and the model-resolution readout keep the thesis's values (session 11)
     readout_sigma_scale: float = 1.0
+    # inference only, a post-process of the published labels (session 18; not in the thesis): two present
+    # foreground segments that touch along at least merge_min_border pixel edges (4-neighbours, at the read
+    # resolution) and whose mean colours in the frame (RGB in [0, 1], Euclidean) differ by at most merge_colour
+    # are published as one segment under the older (smaller) track id; groups form by single linkage.
+    # 0 = off (the thesis's labels: one segment per present component)
+    merge_colour: float = 0.0
+    merge_min_border: int = 4
     # object filtering by mask mass (training and inference): a candidate counts as present (track id, carried
     # to the next frame) only if its mask m_k exceeds 1/2 (the majority of the mixture weight) in at least this
     # many pixels; the P carried slots are the present ones with the most such pixels. 0 = by presence alone,
@@ -156,6 +163,9 @@ class ApexConfig:
                               f"got {self.readout_size} with readout {self.readout!r}")
         if not self.readout_sigma_scale > 0:
             raise ConfigError(f"readout_sigma_scale must be > 0, got {self.readout_sigma_scale}")
+        if self.merge_colour < 0 or self.merge_min_border < 1:
+            raise ConfigError(f"merge_colour must be >= 0 and merge_min_border >= 1, got {self.merge_colour}, "
+                              f"{self.merge_min_border}")
         if not 0 < self.min_scale < self.max_scale <= 1.0:
             raise ConfigError("need 0 < min_scale < max_scale <= 1")
         if self.grid < 1 or self.max_objects < 1:

@@ -15,8 +15,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
 import torch
 import torch.nn.functional as Fn
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from torch import Tensor, nn
 
 from apex_tracker.config import ApexConfig
@@ -781,13 +784,53 @@ def labels_at(out: FrameOutput, x_hi: Tensor, cfg: ApexConfig) -> tuple[Tensor, 
     return comp, _track_image(out, comp)
 
 
+def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig) -> Tensor:
+    """Fragments of one thing published as one segment (``ApexConfig.merge_colour``; a post-process, not the
+    thesis's): comp (B, H, W) component indices (0 = background), frame (B, 3, H, W) in [0, 1] at the same size,
+    ids (B, K1) track ids. Two foreground segments touching along >= ``merge_min_border`` 4-neighbour pixel edges
+    with mean frame colours within ``merge_colour`` (Euclidean, RGB) join one group (single linkage); each group is
+    relabelled to its member with the smallest track id (the oldest track). Returns (B, H, W) component indices."""
+    K = ids.shape[1] + 1
+    out = comp.clone()
+    for b in range(comp.shape[0]):
+        c = comp[b]
+        flat = c.flatten()
+        n = torch.bincount(flat, minlength=K).double().clamp_min(1.0)
+        col = torch.stack([torch.bincount(flat, weights=frame[b, ch].flatten().double(), minlength=K) for ch in range(3)], 1)
+        col = col / n[:, None]  # (K, 3) mean colour of each segment
+        a = torch.cat([c[:, 1:].flatten(), c[1:].flatten()])
+        o = torch.cat([c[:, :-1].flatten(), c[:-1].flatten()])
+        edge = (a != o) & (a > 0) & (o > 0)
+        lo, hi = torch.minimum(a[edge], o[edge]), torch.maximum(a[edge], o[edge])
+        border = torch.bincount(lo * K + hi, minlength=K * K).view(K, K)  # (K, K) shared edges, upper triangle
+        i, j = (border >= cfg.merge_min_border).nonzero().unbind(1)
+        near = (col[i] - col[j]).norm(dim=1) <= cfg.merge_colour  # touching pairs of one colour
+        if not bool(near.any()):
+            continue  # nothing merged
+        i, j = i[near].cpu().numpy(), j[near].cpu().numpy()
+        _, group = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(K, K)), directed=False)
+        tid = np.concatenate([[0], np.where(ids[b].cpu().numpy() > 0, ids[b].cpu().numpy(), np.iinfo(np.int64).max)])
+        rep = np.arange(K)
+        for g in np.unique(group[1:]):
+            members = np.flatnonzero(group == g)
+            members = members[members > 0]
+            rep[members] = members[np.argmin(tid[members])]
+        lut = torch.as_tensor(rep, dtype=comp.dtype, device=comp.device)
+        out[b] = lut[c]
+    return out
+
+
 def read_labels(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """The published labels of one frame: at ``cfg.readout_size`` (``labels_at`` on ``frame``, the colour frame
     (B, 3, H', W') in [0, 1] at any resolution, area-resized to readout_size) when that is set and the frame is
-    given, else at the model's resolution (``labels_from_output``)."""
-    if not cfg.readout_size or frame is None:
+    given, else at the model's resolution (``labels_from_output``); with ``cfg.merge_colour`` and a frame, touching
+    segments of one colour merged (``merge_segments``)."""
+    if frame is None or not (cfg.readout_size or cfg.merge_colour > 0):
         return labels_from_output(out)
-    S = cfg.readout_size
+    S = cfg.readout_size or cfg.image_size
     if tuple(frame.shape[-2:]) != (S, S):
         frame = Fn.interpolate(frame.float(), size=(S, S), mode="area")
-    return labels_at(out, frame, cfg)
+    comp = labels_at(out, frame, cfg)[0] if cfg.readout_size else labels_from_output(out)[0]
+    if cfg.merge_colour > 0:
+        comp = merge_segments(comp, frame, out.ids, cfg)
+    return comp, _track_image(out, comp)
