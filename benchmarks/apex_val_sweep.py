@@ -473,7 +473,9 @@ def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python benchmarks/apex_val_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
     out.with_suffix(".json").write_text(json.dumps({"command": cmd, "split": args.split, "chosen": chosen, "rows": rows}, indent=1))
-    lines = [f"# APEX inference settings on the {args.split} split", "", f"Command: `{cmd.strip()}`; checkpoint `{shown(args.checkpoint)}`", "",
+    counts = ", ".join(sorted({f"{int(r['videos'])} videos ({int(r['frames'])} frames)" for r in rows.values()}))
+    lines = [f"# APEX inference settings on the {args.split} split", "", f"Command: `{cmd.strip()}`; checkpoint `{shown(args.checkpoint)}`; "
+             f"scored on {counts} of {shown(Path(args.data) / args.split)}", "",
              "| setting | options | score | " + " | ".join(c for _, c in COLS) + " |", "|---|---|---|" + "---|" * len(COLS)]
     for n, r in rows.items():
         lines.append(f"| {n}{' (chosen)' if n == chosen else ''} | `{json.dumps(r['options'])}` | {r['score']:.3f} | "

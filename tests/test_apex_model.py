@@ -234,6 +234,25 @@ def test_pipeline_records_and_state():
         pipe.process(RGBDFrame(np.zeros((48, 48, 3), np.float32), np.zeros((48, 48), np.float32), frames[0].camera, None))
 
 
+def test_pipeline_with_merged_segments_boxes_cover_them():
+    import dataclasses
+
+    # merge_colour 2 > sqrt(3), the largest RGB distance: every pair of touching segments merges
+    cfg = dataclasses.replace(get_preset("test"), merge_colour=2.0, merge_min_border=1).validate()
+    model = Apex(cfg)
+    _, frames = _frames()
+    merged = ApexPipeline(model).process(frames[0])
+    model.cfg = dataclasses.replace(cfg, merge_colour=0.0)
+    plain = ApexPipeline(model).process(frames[0])
+    assert len(np.unique(merged.instance_mask)) <= len(np.unique(plain.instance_mask))
+    assert {o.mask_id for o in merged.objects} == set(np.unique(merged.instance_mask).tolist()) - {0}
+    for o in merged.objects:
+        ys, xs = np.nonzero(merged.instance_mask == o.mask_id)
+        cx, cy, w, h = o.bbox2d
+        assert cx - w / 2 <= xs.min() + 1e-4 and xs.max() + 1 <= cx + w / 2 + 1e-4
+        assert cy - h / 2 <= ys.min() + 1e-4 and ys.max() + 1 <= cy + h / 2 + 1e-4
+
+
 def test_labels_from_output_uses_track_ids():
     model = Apex(get_preset("test")).eval()
     v, _ = _frames(32, 2)

@@ -795,8 +795,8 @@ def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig) ->
     for b in range(comp.shape[0]):
         c = comp[b]
         flat = c.flatten()
-        n = torch.bincount(flat, minlength=K).double().clamp_min(1.0)
-        col = torch.stack([torch.bincount(flat, weights=frame[b, ch].flatten().double(), minlength=K) for ch in range(3)], 1)
+        n = torch.bincount(flat, minlength=K).clamp_min(1)
+        col = torch.zeros(K, 3, dtype=frame.dtype, device=frame.device).index_add_(0, flat, frame[b].reshape(3, -1).T)
         col = col / n[:, None]  # (K, 3) mean colour of each segment
         a = torch.cat([c[:, 1:].flatten(), c[1:].flatten()])
         o = torch.cat([c[:, :-1].flatten(), c[:-1].flatten()])
@@ -809,13 +809,14 @@ def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig) ->
             continue  # nothing merged
         i, j = i[near].cpu().numpy(), j[near].cpu().numpy()
         _, group = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(K, K)), directed=False)
-        tid = np.concatenate([[0], np.where(ids[b].cpu().numpy() > 0, ids[b].cpu().numpy(), np.iinfo(np.int64).max)])
-        rep = np.arange(K)
-        for g in np.unique(group[1:]):
-            members = np.flatnonzero(group == g)
-            members = members[members > 0]
-            rep[members] = members[np.argmin(tid[members])]
-        lut = torch.as_tensor(rep, dtype=comp.dtype, device=comp.device)
+        tid = ids[b].cpu().numpy()
+        tid = np.where(tid > 0, tid, np.iinfo(np.int64).max)  # (K1,) absent candidates never represent a group
+        group = group[1:]
+        order = np.lexsort((tid, group))  # by group, then by track id: each group's first is its oldest track
+        first = order[np.r_[True, group[order][1:] != group[order][:-1]]]
+        rep = np.empty(K - 1, np.int64)
+        rep[order] = first[np.searchsorted(group[first], group[order])]
+        lut = torch.as_tensor(np.r_[0, rep + 1], dtype=comp.dtype, device=comp.device)
         out[b] = lut[c]
     return out
 

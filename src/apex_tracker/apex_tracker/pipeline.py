@@ -5,7 +5,9 @@ image is resized to the model's resolution (area averaging), APEX runs one recur
 argmax instance mask (at the model's resolution, or at ``readout_size`` when the checkpoint sets it)
 is resized back (nearest) to the input size. Labels in the mask are track ids
 (stable over time, until ``reset()``); the robot arm, when APEX segments it, appears as one or more
-tracks like any object (APEX does not know which component is the arm).
+tracks like any object (APEX does not know which component is the arm). With ``merge_colour`` set in the
+checkpoint (the shipped model since session 18), touching segments of one colour are published as one, under the
+older track id, and that detection's box covers the merged pixels.
 """
 
 from __future__ import annotations
@@ -86,6 +88,8 @@ class ApexPipeline:
             tid = int(ids[k])
             if tid <= 0 or min(tid, MAX_LABEL) not in present_labels:
                 continue
+            if self.cfg.merge_colour > 0:  # a merged segment (model.merge_segments): its box covers its pixels too
+                boxes[k] = _cover(boxes[k], mask == min(tid, MAX_LABEL))
             objects.append(
                 ObjectEstimate(
                     id=str(tid),
@@ -103,6 +107,14 @@ class ApexPipeline:
             objects=objects,
             timings={"preprocess": t1 - t0, "model": t2 - t1, "postprocess": t3 - t2, "total": t3 - t0},
         )
+
+
+def _cover(box: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """The smallest (cx, cy, w, h) pixel box holding ``box`` and the pixels of ``seg`` (H, W) bool."""
+    ys, xs = np.nonzero(seg)
+    x0, y0 = min(box[0] - box[2] / 2, xs.min()), min(box[1] - box[3] / 2, ys.min())
+    x1, y1 = max(box[0] + box[2] / 2, xs.max() + 1), max(box[1] + box[3] / 2, ys.max() + 1)
+    return np.array([(x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0], dtype=box.dtype)
 
 
 def make_apex(checkpoint: str | Path | None = None, threads: int | None = None, **_: object) -> ApexPipeline:
