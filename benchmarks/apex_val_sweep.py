@@ -35,6 +35,7 @@
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session17 \
         --checkpoints $(ls runs/apex_s17_128/val_0*.pt | paste -sd,) --out benchmarks/results/apex_val_select_session17
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session18 --out benchmarks/results/apex_val_merge_session18
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session18b --out benchmarks/results/apex_val_merge_session18b
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session14 \
         --checkpoints $(ls runs/apex_s14*/val_0*.pt | awk -F'val_|[.]pt' '$2 % 1000 == 0' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session14
@@ -246,6 +247,17 @@ machine's val split (`workcell dataset generate pushing --split val --scenes 200
 40). The highest-scoring of the three replaces `as_is` only with the session-11 margin (score at least 0.01 above,
 MOTA at most 5 below, arm rate >= 0.8, at most 1 ID switch per video); the frame-rate bar is then measured, and the
 test split is run once with the setting chosen here.
+It chose `merge0.2` (shipped since session 18).
+`--rule session18b` (fixed after `--rule session18` was scored and its test run, before any val video was scored
+with it; the candidates read off 40 TRAIN videos): the merge also joins touching segments whose z_what posterior
+means point the same way (`ApexConfig.merge_what`: cosine distance 1 - cos at most that), the model's own appearance
+code, whatever their mean colours. On the 40 train videos, of the touching pairs on one object 40 % merge by colour
+(0.2) and 56 % by colour or z_what (0.1), while the pairs of an object and the arm go from 6 % to 9 % and of two
+objects from 6 % to 9 % (colour alone at 0.25: 53 / 12 / 12 %). Candidates: the shipped model as it is (`as_is`,
+`merge0.2`) and the same with `merge_what` 0.05 / 0.1 / 0.15 (`merge0.2_what0.05`, ...), on the 200 val videos. The
+highest-scoring of the three replaces `as_is` only with the session-11 margin (score at least 0.01 above, MOTA at
+most 5 below, arm rate >= 0.8, at most 1 ID switch per video); then the frame rate is measured and the test split
+run once with the setting chosen here.
 """
 
 from __future__ import annotations
@@ -277,6 +289,7 @@ SETTINGS: dict[str, dict[str, float | str]] = {
     "slots12": {"max_objects": 12},
     **{f"sigma{k}": {"readout_sigma_scale": k} for k in (0.5, 0.7, 1.4)},  # the 128x128 read's temperature (11c)
     **{f"merge{d}": {"merge_colour": d, "merge_min_border": 4} for d in (0.1, 0.2, 0.3)},  # fragments merged (18)
+    **{f"merge0.2_what{w}": {"merge_colour": 0.2, "merge_min_border": 4, "merge_what": w} for w in (0.05, 0.1, 0.15)},
 }
 MARGIN, MOTA_DROP, WORSE = 0.01, 5.0, 0.005  # --rule session10 / session10b
 COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
@@ -407,6 +420,8 @@ RULES: dict[str, Rule] = {
     "session16": _measurement("session16", "a measurement, session 15's 128x128 fine-tune continued"),
     "session17": _measurement("session17", "a measurement, session 15's 128x128 fine-tune run again for longer"),
     "session18": Rule("settings", ("as_is", "merge0.1", "merge0.2", "merge0.3"), _margin_over_as_is, _best_of_text),
+    "session18b": Rule("settings", ("as_is", "merge0.2_what0.05", "merge0.2_what0.1", "merge0.2_what0.15"),
+                       _margin_over_as_is, _best_of_text),
 }
 
 
@@ -464,7 +479,7 @@ def main(argv: list[str] | None = None) -> int:
         opts = {"checkpoint": shown(ck), "max_objects": model.cfg.max_objects, "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass,
                 "readout": model.cfg.readout, "readout_size": model.cfg.readout_size, "readout_local": model.cfg.readout_local,
                 "readout_sigma_scale": model.cfg.readout_sigma_scale, "merge_colour": model.cfg.merge_colour,
-                "merge_min_border": model.cfg.merge_min_border}
+                "merge_min_border": model.cfg.merge_min_border, "merge_what": model.cfg.merge_what}
         rows[row] = {"options": opts if args.rule != "session5" else SETTINGS[n],
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])

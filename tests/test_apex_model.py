@@ -675,7 +675,14 @@ def test_merge_segments_joins_touching_fragments_of_one_colour():
     assert torch.equal(merged[0][comp[0] == 0].unique(), torch.tensor([0]))
     # a border shorter than merge_min_border joins nothing; merge_colour 0 (the default) is off in read_labels
     assert torch.equal(merge_segments(comp, frame, ids, dataclasses.replace(cfg, merge_min_border=7)), comp)
+    # merge_what: components 2 and 3 have one z_what direction, so with it the white block joins the red one too
+    z = torch.randn(1, 4, 8)
+    z[0, 2] = 3.0 * z[0, 1]
+    joined = merge_segments(comp, frame, ids, dataclasses.replace(cfg, merge_what=0.01), z)
+    assert torch.equal(joined[0][comp[0] == 3].unique(), torch.tensor([2]))
+    assert torch.equal(joined[0][comp[0] == 4].unique(), torch.tensor([4]))
+    assert torch.equal(merge_segments(comp, frame, ids, cfg, z), merged)  # merge_what 0: z_what unused
     assert get_preset("test").merge_colour == 0.0
-    for bad in ({"merge_colour": -0.1}, {"merge_min_border": 0}):
+    for bad in ({"merge_colour": -0.1}, {"merge_min_border": 0}, {"merge_what": 0.1}, {"merge_colour": 0.2, "merge_what": 3.0}):
         with pytest.raises(ConfigError):
             dataclasses.replace(get_preset("test"), **bad).validate()

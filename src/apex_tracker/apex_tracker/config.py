@@ -74,6 +74,9 @@ class ApexConfig:
     # 0 = off (the thesis's labels: one segment per present component)
     merge_colour: float = 0.0
     merge_min_border: int = 4
+    # with merge_colour: touching segments (merge_min_border) whose z_what posterior means point the same way
+    # (cosine distance 1 - cos <= merge_what) are merged too, whatever their colours. 0 = off (session 18b)
+    merge_what: float = 0.0
     # object filtering by mask mass (training and inference): a candidate counts as present (track id, carried
     # to the next frame) only if its mask m_k exceeds 1/2 (the majority of the mixture weight) in at least this
     # many pixels; the P carried slots are the present ones with the most such pixels. 0 = by presence alone,
@@ -163,9 +166,11 @@ class ApexConfig:
                               f"got {self.readout_size} with readout {self.readout!r}")
         if not self.readout_sigma_scale > 0:
             raise ConfigError(f"readout_sigma_scale must be > 0, got {self.readout_sigma_scale}")
-        if self.merge_colour < 0 or self.merge_min_border < 1:
-            raise ConfigError(f"merge_colour must be >= 0 and merge_min_border >= 1, got {self.merge_colour}, "
-                              f"{self.merge_min_border}")
+        if self.merge_what and not self.merge_colour:
+            raise ConfigError("merge_what needs merge_colour > 0 (it adds pairs to the colour merge)")
+        if self.merge_colour < 0 or self.merge_min_border < 1 or not 0 <= self.merge_what <= 2:
+            raise ConfigError(f"merge_colour must be >= 0, merge_min_border >= 1 and merge_what in [0, 2], got "
+                              f"{self.merge_colour}, {self.merge_min_border}, {self.merge_what}")
         if not 0 < self.min_scale < self.max_scale <= 1.0:
             raise ConfigError("need 0 < min_scale < max_scale <= 1")
         if self.grid < 1 or self.max_objects < 1:

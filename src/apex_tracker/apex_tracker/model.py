@@ -784,12 +784,14 @@ def labels_at(out: FrameOutput, x_hi: Tensor, cfg: ApexConfig) -> tuple[Tensor, 
     return comp, _track_image(out, comp)
 
 
-def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig) -> Tensor:
+def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig, z_what: Tensor | None = None) -> Tensor:
     """Fragments of one thing published as one segment (``ApexConfig.merge_colour``; a post-process, not the
     thesis's): comp (B, H, W) component indices (0 = background), frame (B, 3, H, W) in [0, 1] at the same size,
     ids (B, K1) track ids. Two foreground segments touching along >= ``merge_min_border`` 4-neighbour pixel edges
     with mean frame colours within ``merge_colour`` (Euclidean, RGB) join one group (single linkage); each group is
-    relabelled to its member with the smallest track id (the oldest track). Returns (B, H, W) component indices."""
+    relabelled to its member with the smallest track id (the oldest track). With ``merge_what`` and ``z_what``
+    (B, K1, Dw), touching pairs whose z_what cosine distance is at most ``merge_what`` join too. Returns (B, H, W)
+    component indices."""
     K = ids.shape[1] + 1
     out = comp.clone()
     for b in range(comp.shape[0]):
@@ -805,6 +807,9 @@ def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig) ->
         border = torch.bincount(lo * K + hi, minlength=K * K).view(K, K)  # (K, K) shared edges, upper triangle
         i, j = (border >= cfg.merge_min_border).nonzero().unbind(1)
         near = (col[i] - col[j]).norm(dim=1) <= cfg.merge_colour  # touching pairs of one colour
+        if cfg.merge_what > 0 and z_what is not None and len(i):  # ... or of one appearance code (session 18b)
+            zw = torch.cat([torch.zeros_like(z_what[b, :1]), z_what[b]]).float()  # (K, Dw), row 0 the background
+            near = near | (1.0 - Fn.cosine_similarity(zw[i], zw[j], dim=1) <= cfg.merge_what)
         if not bool(near.any()):
             continue  # nothing merged
         i, j = i[near].cpu().numpy(), j[near].cpu().numpy()
@@ -833,5 +838,5 @@ def read_labels(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None) 
         frame = Fn.interpolate(frame.float(), size=(S, S), mode="area")
     comp = labels_at(out, frame, cfg)[0] if cfg.readout_size else labels_from_output(out)[0]
     if cfg.merge_colour > 0:
-        comp = merge_segments(comp, frame, out.ids, cfg)
+        comp = merge_segments(comp, frame, out.ids, cfg, out.z_what)
     return comp, _track_image(out, comp)
