@@ -36,6 +36,7 @@
         --checkpoints $(ls runs/apex_s17_128/val_0*.pt | paste -sd,) --out benchmarks/results/apex_val_select_session17
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session18 --out benchmarks/results/apex_val_merge_session18
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session18b --out benchmarks/results/apex_val_merge_session18b
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session18c --out benchmarks/results/apex_val_merge_session18c
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session14 \
         --checkpoints $(ls runs/apex_s14*/val_0*.pt | awk -F'val_|[.]pt' '$2 % 1000 == 0' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session14
@@ -258,6 +259,14 @@ objects from 6 % to 9 % (colour alone at 0.25: 53 / 12 / 12 %). Candidates: the 
 highest-scoring of the three replaces `as_is` only with the session-11 margin (score at least 0.01 above, MOTA at
 most 5 below, arm rate >= 0.8, at most 1 ID switch per video); then the frame rate is measured and the test split
 run once with the setting chosen here.
+It chose `as_is` (0.653 at best against 0.647, under the margin).
+`--rule session18c` (fixed after 18b was scored, before any val video was scored with it): a merged segment's id
+kept from the previous frame (`ApexConfig.merge_keep_id`): the shipped merge relabels a group to its oldest member,
+so the published id changes whenever an older track joins the group (test: 0.62 -> 0.89 ID switches per video with
+the merge). Candidates: the shipped model as it is (`as_is`) and `merge0.2_keep_id`, on the 200 val videos. The
+segmentation scores cannot change much (ids only), so the rule is not the margin's: `merge0.2_keep_id` replaces
+`as_is` if it has fewer ID switches per video, a MOTA not lower, a score at most 0.005 below and arm rate >= 0.8;
+then the test split is run once with the setting chosen here.
 """
 
 from __future__ import annotations
@@ -290,6 +299,7 @@ SETTINGS: dict[str, dict[str, float | str]] = {
     **{f"sigma{k}": {"readout_sigma_scale": k} for k in (0.5, 0.7, 1.4)},  # the 128x128 read's temperature (11c)
     **{f"merge{d}": {"merge_colour": d, "merge_min_border": 4} for d in (0.1, 0.2, 0.3)},  # fragments merged (18)
     **{f"merge0.2_what{w}": {"merge_colour": 0.2, "merge_min_border": 4, "merge_what": w} for w in (0.05, 0.1, 0.15)},
+    "merge0.2_keep_id": {"merge_colour": 0.2, "merge_min_border": 4, "merge_keep_id": "true"},  # session 18c
 }
 MARGIN, MOTA_DROP, WORSE = 0.01, 5.0, 0.005  # --rule session10 / session10b
 COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
@@ -343,6 +353,14 @@ def choose_session10b(rows: dict[str, dict]) -> str:
     ok = (score(new) >= score(base) - WORSE and new["mot_mota"] >= base["mot_mota"] - MOTA_DROP
           and new["robot_segmented_rate"] >= ARM and new["mot_id_switches_per_video"] <= 1.0)
     return "readout128_local" if ok else "as_is"
+
+
+def choose_session18c(rows: dict[str, dict]) -> str:
+    """The session-18c rule (module docstring): ``merge0.2_keep_id`` if it switches ids less and loses nothing else."""
+    base, new = rows["as_is"], rows["merge0.2_keep_id"]
+    ok = (new["mot_id_switches_per_video"] < base["mot_id_switches_per_video"] and new["mot_mota"] >= base["mot_mota"]
+          and score(new) >= score(base) - WORSE and new["robot_segmented_rate"] >= ARM)
+    return "merge0.2_keep_id" if ok else "as_is"
 
 
 def _margin_over_as_is(rows: dict[str, dict]) -> str:
@@ -422,6 +440,9 @@ RULES: dict[str, Rule] = {
     "session18": Rule("settings", ("as_is", "merge0.1", "merge0.2", "merge0.3"), _margin_over_as_is, _best_of_text),
     "session18b": Rule("settings", ("as_is", "merge0.2_what0.05", "merge0.2_what0.1", "merge0.2_what0.15"),
                        _margin_over_as_is, _best_of_text),
+    "session18c": Rule("settings", ("as_is", "merge0.2_keep_id"), choose_session18c, lambda r, c: (
+        f"Rule (session18c): `merge0.2_keep_id` if it has fewer ID switches per video than `as_is`, a MOTA not lower, "
+        f"a score at most {WORSE} below and arm rate >= {ARM}, else `as_is` -> **{c}**.")),
 }
 
 
@@ -479,7 +500,8 @@ def main(argv: list[str] | None = None) -> int:
         opts = {"checkpoint": shown(ck), "max_objects": model.cfg.max_objects, "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass,
                 "readout": model.cfg.readout, "readout_size": model.cfg.readout_size, "readout_local": model.cfg.readout_local,
                 "readout_sigma_scale": model.cfg.readout_sigma_scale, "merge_colour": model.cfg.merge_colour,
-                "merge_min_border": model.cfg.merge_min_border, "merge_what": model.cfg.merge_what}
+                "merge_min_border": model.cfg.merge_min_border, "merge_what": model.cfg.merge_what,
+                "merge_keep_id": model.cfg.merge_keep_id}
         rows[row] = {"options": opts if args.rule != "session5" else SETTINGS[n],
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])

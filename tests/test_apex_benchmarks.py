@@ -109,6 +109,11 @@ def test_val_sweep_rules_name_known_settings_and_ask_for_the_margin():
     assert choose({"shipped:as_is": base, "new:shipped_read": big}) == "new:shipped_read"
     assert choose({"shipped:as_is": base, "new:shipped_read": worse_mota}) == "shipped:as_is"
     assert "**new:shipped_read**" in mod.RULES["session13"].text("session13", "new:shipped_read")
+    keep = mod.RULES["session18c"].choose  # ids only: fewer switches, nothing else lost
+    fewer = {**base, "mot_id_switches_per_video": 0.3, "mot_mota": -199.0}
+    assert keep({"as_is": base, "merge0.2_keep_id": fewer}) == "merge0.2_keep_id"
+    assert keep({"as_is": base, "merge0.2_keep_id": {**fewer, "mot_mota": -201.0}}) == "as_is"
+    assert keep({"as_is": base, "merge0.2_keep_id": {**fewer, "mot_id_switches_per_video": 0.4}}) == "as_is"
 
 
 def test_step_time_writes_each_variant_and_restores_the_bf16_mode(tmp_path, monkeypatch):

@@ -241,7 +241,11 @@ def test_pipeline_with_merged_segments_boxes_cover_them():
     cfg = dataclasses.replace(get_preset("test"), merge_colour=2.0, merge_min_border=1).validate()
     model = Apex(cfg)
     _, frames = _frames()
-    merged = ApexPipeline(model).process(frames[0])
+    pipe = ApexPipeline(model)
+    merged = pipe.process(frames[0])
+    assert pipe.published == [set(np.unique(merged.instance_mask).tolist()) - {0}]  # for merge_keep_id next frame
+    pipe.reset()
+    assert pipe.published is None
     model.cfg = dataclasses.replace(cfg, merge_colour=0.0)
     plain = ApexPipeline(model).process(frames[0])
     assert len(np.unique(merged.instance_mask)) <= len(np.unique(plain.instance_mask))
@@ -682,6 +686,10 @@ def test_merge_segments_joins_touching_fragments_of_one_colour():
     assert torch.equal(joined[0][comp[0] == 3].unique(), torch.tensor([2]))
     assert torch.equal(joined[0][comp[0] == 4].unique(), torch.tensor([4]))
     assert torch.equal(merge_segments(comp, frame, ids, cfg, z), merged)  # merge_what 0: z_what unused
+    # merge_keep_id: the group keeps the id published in the previous frame (7, component 1), not the oldest (3)
+    kept = merge_segments(comp, frame, ids, dataclasses.replace(cfg, merge_keep_id=True), published=[{7, 5}])
+    assert torch.equal(kept[0][comp[0] == 2].unique(), torch.tensor([1]))
+    assert torch.equal(merge_segments(comp, frame, ids, cfg, published=[{7}]), merged)  # off: the oldest
     assert get_preset("test").merge_colour == 0.0
     for bad in ({"merge_colour": -0.1}, {"merge_min_border": 0}, {"merge_what": 0.1}, {"merge_colour": 0.2, "merge_what": 3.0}):
         with pytest.raises(ConfigError):

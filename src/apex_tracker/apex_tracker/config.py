@@ -77,6 +77,10 @@ class ApexConfig:
     # with merge_colour: touching segments (merge_min_border) whose z_what posterior means point the same way
     # (cosine distance 1 - cos <= merge_what) are merged too, whatever their colours. 0 = off (session 18b)
     merge_what: float = 0.0
+    # with merge_colour: a merged segment keeps the id it was published under in the previous frame (when one of its
+    # members' track ids was published then; the oldest such), instead of always its oldest member's, so its id does
+    # not change when an older track joins it. Needs the previous frame's labels (read_video_labels, the pipeline)
+    merge_keep_id: bool = False
     # object filtering by mask mass (training and inference): a candidate counts as present (track id, carried
     # to the next frame) only if its mask m_k exceeds 1/2 (the majority of the mixture weight) in at least this
     # many pixels; the P carried slots are the present ones with the most such pixels. 0 = by presence alone,

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from apex_tracker.data import Video
-from apex_tracker.model import Apex, model_device, read_labels
+from apex_tracker.model import Apex, model_device, read_video_labels
 
 ROBOT_LABEL = 65000
 ROBOT_MIN_PIXELS = 20
@@ -50,8 +50,7 @@ def predict_video(model: Apex, rgb: np.ndarray, rgb_full: np.ndarray | None = No
     outs = model.infer(x)
     full = None if rgb_full is None else torch.from_numpy(np.ascontiguousarray(rgb_full)).permute(0, 3, 1, 2).float().to(dev) / 255.0
     comps, tracks = [], []
-    for t_, o in enumerate(outs):
-        c, t = read_labels(o, model.cfg, None if full is None else full[t_ : t_ + 1])
+    for c, t in read_video_labels(outs, model.cfg, full):
         comps.append(c[0].cpu().numpy())
         tracks.append(t[0].cpu().numpy())
     return np.stack(comps), np.stack(tracks)

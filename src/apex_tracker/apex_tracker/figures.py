@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from apex_tracker.data import Video
-from apex_tracker.model import Apex, labels_from_output, model_device, read_labels
+from apex_tracker.model import Apex, labels_from_output, model_device, read_video_labels
 
 
 def _palette(n: int = 4096) -> np.ndarray:
@@ -55,10 +55,11 @@ def video_figure(model: Apex, video: Video, path: Path | str, frames: int = 10, 
     show = video if native is None else native
     S = show.rgb.shape[1]
     rows: list[list[np.ndarray]] = [[], [], [], []]
+    full = None if native is None else torch.from_numpy(np.ascontiguousarray(native.rgb[:T])).permute(0, 3, 1, 2).float() / 255.0
+    labels = read_video_labels(reads[:T], model.cfg, full)
     for t in range(T):
         o = outs[t]
-        full = None if native is None else torch.from_numpy(np.ascontiguousarray(native.rgb[t : t + 1])).permute(0, 3, 1, 2).float() / 255.0
-        _, track = read_labels(reads[t], model.cfg, full)
+        track = labels[t][1]
         rows[0].append(show.rgb[t])
         rows[1].append(_at((o.recon[0].float().clamp(0, 1).permute(1, 2, 0).numpy() * 255).astype(np.uint8), S))
         rows[2].append(_at(pal[track[0].numpy() % len(pal)], S))
@@ -106,7 +107,7 @@ def resolution_figure(model: Apex, video: Video, native: Video, path: Path | str
         outs = model.infer(x)
         low = [labels_from_output(o)[1][0].numpy() for o in outs]
         model.cfg = dataclasses.replace(keep, readout_size=S).validate()
-        high = [read_labels(o, model.cfg, full[t : t + 1])[1][0].numpy() for t, o in enumerate(outs)]
+        high = [track[0].numpy() for _, track in read_video_labels(outs, model.cfg, full)]
     finally:
         model.cfg = keep
     pal = _palette()

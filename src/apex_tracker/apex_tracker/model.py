@@ -784,14 +784,16 @@ def labels_at(out: FrameOutput, x_hi: Tensor, cfg: ApexConfig) -> tuple[Tensor, 
     return comp, _track_image(out, comp)
 
 
-def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig, z_what: Tensor | None = None) -> Tensor:
+def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig, z_what: Tensor | None = None,
+                   published: list[set[int]] | None = None) -> Tensor:
     """Fragments of one thing published as one segment (``ApexConfig.merge_colour``; a post-process, not the
     thesis's): comp (B, H, W) component indices (0 = background), frame (B, 3, H, W) in [0, 1] at the same size,
     ids (B, K1) track ids. Two foreground segments touching along >= ``merge_min_border`` 4-neighbour pixel edges
     with mean frame colours within ``merge_colour`` (Euclidean, RGB) join one group (single linkage); each group is
     relabelled to its member with the smallest track id (the oldest track). With ``merge_what`` and ``z_what``
-    (B, K1, Dw), touching pairs whose z_what cosine distance is at most ``merge_what`` join too. Returns (B, H, W)
-    component indices."""
+    (B, K1, Dw), touching pairs whose z_what cosine distance is at most ``merge_what`` join too. With
+    ``merge_keep_id`` and ``published`` (per batch element, the track ids published in the previous frame), a group
+    holding such an id is relabelled to that member instead (the oldest such). Returns (B, H, W) component indices."""
     K = ids.shape[1] + 1
     out = comp.clone()
     for b in range(comp.shape[0]):
@@ -817,7 +819,10 @@ def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig, z_
         tid = ids[b].cpu().numpy()
         tid = np.where(tid > 0, tid, np.iinfo(np.int64).max)  # (K1,) absent candidates never represent a group
         group = group[1:]
-        order = np.lexsort((tid, group))  # by group, then by track id: each group's first is its oldest track
+        was = np.zeros(K - 1, bool)  # members published under their own id in the previous frame come first
+        if cfg.merge_keep_id and published is not None:
+            was = np.isin(tid, list(published[b]))
+        order = np.lexsort((tid, ~was, group))  # by group, then the published first, then the oldest track
         first = order[np.r_[True, group[order][1:] != group[order][:-1]]]
         rep = np.empty(K - 1, np.int64)
         rep[order] = first[np.searchsorted(group[first], group[order])]
@@ -826,11 +831,13 @@ def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig, z_
     return out
 
 
-def read_labels(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None) -> tuple[Tensor, Tensor]:
+def read_labels(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None,
+                published: list[set[int]] | None = None) -> tuple[Tensor, Tensor]:
     """The published labels of one frame: at ``cfg.readout_size`` (``labels_at`` on ``frame``, the colour frame
     (B, 3, H', W') in [0, 1] at any resolution, area-resized to readout_size) when that is set and the frame is
     given, else at the model's resolution (``labels_from_output``); with ``cfg.merge_colour`` and a frame, touching
-    segments of one colour merged (``merge_segments``)."""
+    segments of one colour merged (``merge_segments``; ``published``: the previous frame's track ids, for
+    ``merge_keep_id``)."""
     if frame is None or not (cfg.readout_size or cfg.merge_colour > 0):
         return labels_from_output(out)
     S = cfg.readout_size or cfg.image_size
@@ -838,5 +845,21 @@ def read_labels(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None) 
         frame = Fn.interpolate(frame.float(), size=(S, S), mode="area")
     comp = labels_at(out, frame, cfg)[0] if cfg.readout_size else labels_from_output(out)[0]
     if cfg.merge_colour > 0:
-        comp = merge_segments(comp, frame, out.ids, cfg, out.z_what)
+        comp = merge_segments(comp, frame, out.ids, cfg, out.z_what, published)
     return comp, _track_image(out, comp)
+
+
+def published_ids(track: Tensor) -> list[set[int]]:
+    """(B, H, W) track-id labels -> per batch element the set of published track ids (0, the background, left out)."""
+    return [set(torch.unique(t).tolist()) - {0} for t in track]
+
+
+def read_video_labels(outs: list[FrameOutput], cfg: ApexConfig, frames: Tensor | None = None) -> list[tuple[Tensor, Tensor]]:
+    """``read_labels`` over the frames of one video in order, each told the previous frame's published ids;
+    frames (T, 3, H', W') in [0, 1] or None. Returns per frame (component indices, track ids), each (1, ., .)."""
+    res, published = [], None
+    for t, o in enumerate(outs):
+        comp, track = read_labels(o, cfg, None if frames is None else frames[t : t + 1], published)
+        published = published_ids(track)
+        res.append((comp, track))
+    return res

@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as Fn
 
 from apex_tracker.checkpoint import load_model
-from apex_tracker.model import Apex, ApexState, box_to_pixels, read_labels
+from apex_tracker.model import Apex, ApexState, box_to_pixels, published_ids, read_labels
 from workcell.errors import InputError
 from workcell.numerics import autocast
 from workcell.paths import REPO_ROOT
@@ -41,11 +41,13 @@ class ApexPipeline:
         if threads is not None:
             torch.set_num_threads(threads)
         self.state: ApexState | None = None
+        self.published: list[set[int]] | None = None  # the previous frame's track ids (merge_keep_id)
         self.frames_since_reset = 0
 
     def reset(self) -> None:
         """Forget all tracks and the recurrent state (a new scene starts)."""
         self.state = None
+        self.published = None
         self.frames_since_reset = 0
 
     def _to_tensor(self, rgb: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
@@ -72,7 +74,8 @@ class ApexPipeline:
         with autocast(self.cfg.bf16, "cpu"):
             out, self.state = self.model.step(x, self.state, sample=False, need_loss=False)
         t2 = time.perf_counter()
-        _, track = read_labels(out, self.cfg, full)  # (1, S, S), S the model's size or readout_size
+        _, track = read_labels(out, self.cfg, full, self.published)  # (1, S, S), S the model's size or readout_size
+        self.published = published_ids(track)
         lab = track[0].numpy()
         S = lab.shape[0]
         ys = (np.arange(H) * S // H).astype(int)
