@@ -633,6 +633,17 @@ def test_bf16_autocast_only_where_the_device_has_it(monkeypatch):
     finally:
         monkeypatch.delenv("WORKCELL_BF16", raising=False)
         numerics.bf16_mode.cache_clear()
+    # native on a CPU: oneDNN's kernels AND bf16 instructions (AVX512-BF16 or AMX); AVX-512 alone is emulated
+    kernels = numerics.torch.ops.mkldnn._is_mkldnn_bf16_supported()
+    try:
+        for flags, expect in ((frozenset({"avx512f", "avx512bw"}), False), (frozenset({"avx512f", "avx512_bf16"}), kernels),
+                              (frozenset({"amx_bf16"}), kernels), (None, kernels)):
+            monkeypatch.setattr(numerics, "cpu_flags", lambda flags=flags: flags)
+            numerics.native_bf16.cache_clear()
+            assert numerics.native_bf16("cpu") is bool(expect)
+    finally:
+        monkeypatch.undo()
+        numerics.native_bf16.cache_clear()
     _, frames = _frames()
     labels = {}
     for native in (False, True):
@@ -694,3 +705,13 @@ def test_merge_segments_joins_touching_fragments_of_one_colour():
     for bad in ({"merge_colour": -0.1}, {"merge_min_border": 0}, {"merge_what": 0.1}, {"merge_colour": 0.2, "merge_what": 3.0}):
         with pytest.raises(ConfigError):
             dataclasses.replace(get_preset("test"), **bad).validate()
+
+
+def test_argmax_channels_is_torchs_argmax():
+    from apex_tracker.model import argmax_channels
+
+    x = torch.randn(2, 7, 9, 11)
+    x[:, 3] = x[:, 1]  # ties: the first maximum, as torch's
+    x[0, 5, 0, 0] = float("-inf")
+    assert torch.equal(argmax_channels(x), x.argmax(1))
+    assert torch.equal(argmax_channels(x.round()), x.round().argmax(1))

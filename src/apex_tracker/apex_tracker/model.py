@@ -736,6 +736,18 @@ def _responsibilities(joint: Tensor, z_pres: Tensor) -> Tensor:
     return torch.softmax(joint.masked_fill(~keep[..., None, None], float("-inf")), dim=1)
 
 
+def argmax_channels(x: Tensor) -> Tensor:
+    """``x.argmax(1)`` for (B, K, H, W) with few channels K, the first maximum on ties (as torch's): one pass over the
+    channels instead of torch's strided reduction over dim 1, which took about 1.6 ms per frame on one CPU thread at
+    128x128 (session 18). NaN never wins here (torch's argmax would return it). Returns (B, H, W) long."""
+    best, idx = x[:, 0], torch.zeros(x.shape[0], *x.shape[2:], dtype=torch.long, device=x.device)
+    for k in range(1, x.shape[1]):
+        better = x[:, k] > best
+        best = torch.where(better, x[:, k], best)
+        idx.masked_fill_(better, k)
+    return idx
+
+
 def labels_from_output(out: FrameOutput) -> tuple[Tensor, Tensor]:
     """Argmax labels: of the posterior responsibilities when the frame has them (``ApexConfig.readout`` not
     "masks"), else of the mixing weights m_k. Returns (B, H, W) long component index (0 = background,
@@ -743,7 +755,7 @@ def labels_from_output(out: FrameOutput) -> tuple[Tensor, Tensor]:
     m = (out.resp if out.resp is not None else out.masks).clone()
     absent = out.pres < 0.5  # (B, K1)
     m[:, 1:][absent] = -1.0
-    comp = m.argmax(1)
+    comp = argmax_channels(m)
     return comp, _track_image(out, comp)
 
 
@@ -780,7 +792,7 @@ def labels_at(out: FrameOutput, x_hi: Tensor, cfg: ApexConfig) -> tuple[Tensor, 
     if cfg.readout_sigma_scale != 1.0:  # a sharper (< 1) or softer posterior for this read only
         cfg = replace(cfg, sigma_fg=cfg.sigma_fg * cfg.readout_sigma_scale, sigma_bg=cfg.sigma_bg * cfg.readout_sigma_scale)
     joint = sgmm_joint(x_hi, m, mu.view(B, K, 3, *size), cfg).masked_fill(~allowed, float("-inf"))
-    comp = idx[joint.argmax(1)]  # (B, H', W') component index, 0 = background
+    comp = idx[argmax_channels(joint)]  # (B, H', W') component index, 0 = background
     return comp, _track_image(out, comp)
 
 

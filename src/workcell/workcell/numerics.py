@@ -4,8 +4,10 @@ A config's ``bf16`` flag (APEX's ``ApexConfig.bf16``, DreamUp3D's ``TrainConfig.
 :func:`bf16_autocast` says whether the device runs it natively, and only then is it turned on:
 
 - CUDA: when the GPU supports bf16 (``torch.cuda.is_bf16_supported``).
-- CPU: when oneDNN has bf16 kernels for it (``torch.ops.mkldnn._is_mkldnn_bf16_supported``: AVX-512 or newer;
-  native bf16 arithmetic with AVX512-BF16 or AMX). "Native" below means this check.
+- CPU: when oneDNN has bf16 kernels for it (``torch.ops.mkldnn._is_mkldnn_bf16_supported``: AVX-512 or newer)
+  AND the CPU has bf16 instructions (AVX512-BF16 or AMX in /proc/cpuinfo's flags; since session 18: on an Intel Xeon
+  with AVX-512 but neither, oneDNN emulates bf16 and the APEX model step took 39 ms against 25 ms in fp32).
+  "Native" below means this check.
   On a CPU without them (measured on an AMD EPYC with AVX2 only, torch 2.13.0, one thread) bf16 autocast is
   emulated and about 9x slower than fp32: an APEX training step took 9.1 s against 0.97 s in fp32
   (benchmarks/apex_step_time.py), and the tracker ran at 3.3 frames per second against the 31 of session 10's
@@ -46,9 +48,13 @@ def native_bf16(device_type: str) -> bool:
         return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
     if device_type == "cpu":
         try:
-            return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+            kernels = bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
         except (AttributeError, RuntimeError):  # a torch build without that query: keep fp32
             return False
+        flags = cpu_flags()
+        # oneDNN also says yes on AVX-512 without bf16 instructions, where it emulates them: slower than fp32
+        # (session 18, an Intel Xeon with AVX-512 but no AVX512-BF16: the APEX model step 39 ms in bf16, 25 in fp32)
+        return kernels and (flags is None or bool(flags & NATIVE_BF16_FLAGS))
     return False
 
 
@@ -63,6 +69,24 @@ def autocast(requested: bool, device_type: str) -> torch.autocast:
     """``torch.autocast(device_type, dtype=torch.bfloat16)``, enabled as :func:`bf16_autocast` says: the one
     place the models open their bf16 regions."""
     return torch.autocast(device_type, dtype=torch.bfloat16, enabled=bf16_autocast(requested, device_type))
+
+
+NATIVE_BF16_FLAGS = frozenset({"avx512_bf16", "amx_bf16"})  # /proc/cpuinfo flags of CPUs with bf16 instructions
+
+
+@functools.cache
+def cpu_flags() -> frozenset[str] | None:
+    """The CPU's feature flags from /proc/cpuinfo, or None where that file is missing (then oneDNN's answer alone
+    decides :func:`native_bf16`)."""
+    from pathlib import Path
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return frozenset(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return None
 
 
 @functools.cache
