@@ -241,6 +241,7 @@ def test_pipeline_with_merged_segments_boxes_cover_them():
     cfg = dataclasses.replace(get_preset("test"), merge_colour=2.0, merge_min_border=1).validate()
     model = Apex(cfg)
     _, frames = _frames()
+    model.cfg = dataclasses.replace(cfg, merge_keep_id=True)
     pipe = ApexPipeline(model)
     merged = pipe.process(frames[0])
     assert pipe.published == [set(np.unique(merged.instance_mask).tolist()) - {0}]  # for merge_keep_id next frame

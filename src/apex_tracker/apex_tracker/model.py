@@ -872,6 +872,6 @@ def read_video_labels(outs: list[FrameOutput], cfg: ApexConfig, frames: Tensor |
     res, published = [], None
     for t, o in enumerate(outs):
         comp, track = read_labels(o, cfg, None if frames is None else frames[t : t + 1], published)
-        published = published_ids(track)
+        published = published_ids(track) if cfg.merge_keep_id else None
         res.append((comp, track))
     return res

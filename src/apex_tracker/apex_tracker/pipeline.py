@@ -7,7 +7,8 @@ is resized back (nearest) to the input size. Labels in the mask are track ids
 (stable over time, until ``reset()``); the robot arm, when APEX segments it, appears as one or more
 tracks like any object (APEX does not know which component is the arm). With ``merge_colour`` set in the
 checkpoint (the shipped model since session 18), touching segments of one colour are published as one, under the
-older track id, and that detection's box covers the merged pixels.
+id the group had in the previous frame (``merge_keep_id``) or else the older track id, and that detection's box
+covers the merged pixels.
 """
 
 from __future__ import annotations
@@ -75,7 +76,7 @@ class ApexPipeline:
             out, self.state = self.model.step(x, self.state, sample=False, need_loss=False)
         t2 = time.perf_counter()
         _, track = read_labels(out, self.cfg, full, self.published)  # (1, S, S), S the model's size or readout_size
-        self.published = published_ids(track)
+        self.published = published_ids(track) if self.cfg.merge_keep_id else None
         lab = track[0].numpy()
         S = lab.shape[0]
         ys = (np.arange(H) * S // H).astype(int)
