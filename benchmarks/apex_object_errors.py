@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
     from tqdm import tqdm
 
-    from apex_tracker.checkpoint import load_model, set_inference_options
+    from apex_tracker.checkpoint import INFERENCE_FIELDS, load_model, set_inference_options
     from apex_tracker.data import VideoFolder
     from apex_tracker.evaluate import _native_gt, predict_video, upsample_labels
 
@@ -125,8 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     res1 = summarise_one_object(one)
     cmd = "python benchmarks/apex_object_errors.py " + " ".join(argv if argv is not None else sys.argv[1:])
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    opts = {k: getattr(model.cfg, k) for k in ("pres_threshold", "filter_min_mass", "readout", "readout_size", "readout_local",
-                                                  "merge_colour", "merge_min_border", "merge_what")}
+    opts = {k: getattr(model.cfg, k) for k in INFERENCE_FIELDS}
     args.out.with_suffix(".json").write_text(json.dumps({"command": cmd.strip(), "options": opts, "groups": res, "one_object_frames": res1}, indent=1) + "\n")
     cols = [("instances", "instances", "{:.0f}"), ("side", "larger side (pixels, mean)", "{:.1f}"), ("matched", "main label IoU > 0.5", "{:.2f}"), ("bg_share", "share labelled background", "{:.2f}"),
             ("main_share", "share of the main label", "{:.2f}"), ("labels", "labels per object", "{:.2f}"),

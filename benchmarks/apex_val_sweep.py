@@ -468,7 +468,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
     from tqdm import tqdm
 
-    from apex_tracker.checkpoint import load_model, set_inference_options
+    from apex_tracker.checkpoint import INFERENCE_FIELDS, load_model, set_inference_options
     from apex_tracker.data import VideoFolder
     from apex_tracker.evaluate import _native_gt, score_videos
     from workcell.paths import repo_relative as shown
@@ -497,11 +497,7 @@ def main(argv: list[str] | None = None) -> int:
         set_inference_options(model, [f"{k}={v}" for k, v in SETTINGS[n].items()])
         folder = VideoFolder(Path(args.data) / args.split, model.cfg.image_size, limit=args.limit)
         vids = [v.name for v in folder.videos]
-        opts = {"checkpoint": shown(ck), "max_objects": model.cfg.max_objects, "pres_threshold": model.cfg.pres_threshold, "filter_min_mass": model.cfg.filter_min_mass,
-                "readout": model.cfg.readout, "readout_size": model.cfg.readout_size, "readout_local": model.cfg.readout_local,
-                "readout_sigma_scale": model.cfg.readout_sigma_scale, "merge_colour": model.cfg.merge_colour,
-                "merge_min_border": model.cfg.merge_min_border, "merge_what": model.cfg.merge_what,
-                "merge_keep_id": model.cfg.merge_keep_id}
+        opts = {"checkpoint": shown(ck), **{k: getattr(model.cfg, k) for k in INFERENCE_FIELDS}}
         rows[row] = {"options": opts if args.rule != "session5" else SETTINGS[n],
                      **score_videos(model, folder.videos, _native_gt(folder.dir, vids))}
         rows[row]["score"] = score(rows[row])

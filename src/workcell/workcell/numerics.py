@@ -75,19 +75,25 @@ def autocast(requested: bool, device_type: str) -> torch.autocast:
 NATIVE_BF16_FLAGS = frozenset({"avx512_bf16", "amx_bf16"})  # /proc/cpuinfo flags of CPUs with bf16 instructions
 
 
-@functools.cache
-def cpu_flags() -> frozenset[str] | None:
-    """The CPU's feature flags from /proc/cpuinfo, or None where that file is missing (then oneDNN's answer alone
-    decides :func:`native_bf16`)."""
+def _cpuinfo(field: str) -> str | None:
+    """The value of the first ``field`` line of /proc/cpuinfo, or None where the file or the field is missing."""
     from pathlib import Path
 
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                return frozenset(line.split(":", 1)[1].split())
+            if line.startswith(field):
+                return line.split(":", 1)[1].strip()
     except OSError:
         pass
     return None
+
+
+@functools.cache
+def cpu_flags() -> frozenset[str] | None:
+    """The CPU's feature flags from /proc/cpuinfo, or None where that file is missing (then oneDNN's answer alone
+    decides :func:`native_bf16`)."""
+    flags = _cpuinfo("flags")
+    return None if flags is None else frozenset(flags.split())
 
 
 @functools.cache
@@ -95,12 +101,5 @@ def cpu_model() -> str:
     """The CPU's model name from /proc/cpuinfo ("AMD EPYC", "Intel(R) Xeon(R) ..."), or the platform's processor
     string where that file is missing; benchmarks write it beside their figures, since bf16 support differs."""
     import platform
-    from pathlib import Path
 
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+    return _cpuinfo("model name") or platform.processor() or platform.machine()
