@@ -50,3 +50,49 @@ def test_queue_bound_and_slop() -> None:
         StampSynchronizer(0, print)
     with pytest.raises(IndexError):
         loose.add(5, 0, None)
+
+
+def test_planner_camera_frames_pair_colour_and_depth_fed_from_parallel_threads() -> None:
+    """The planner's CameraFrames on a real rclpy node, its colour and depth inputs fed from two
+    threads at once, as a multi-threaded executor with a reentrant group does: every stamp is
+    paired exactly once and nothing raises (a hand-kept pairing once popped one pair twice)."""
+    import threading
+
+    import rclpy
+    from rclpy.node import Node
+
+    from rearrange_planner.ros_io import CameraFrames
+    from workcell.env import apply_ros_environment
+
+    apply_ros_environment()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = Node("camera_frames_test", context=ctx)
+    try:
+        frames = CameraFrames(node)
+        frames._on_info(CameraInfo())
+        n = 2000
+        errors: list[BaseException] = []
+        start = threading.Barrier(2)
+
+        def feed(index: int) -> None:
+            try:
+                start.wait()
+                for t in range(1, n + 1):
+                    frames.sync.add_msg(index, _img(t))
+            except BaseException as exc:  # noqa: BLE001 (reported below)
+                errors.append(exc)
+
+        threads = [threading.Thread(target=feed, args=(i,)) for i in (0, 1)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+        assert not errors, errors
+        # every message was paired once, dropped (the other input ran a queue ahead) or still waits
+        assert frames.count == frames.sync.matched > 0
+        assert 2 * frames.sync.matched + frames.sync.dropped + sum(frames.sync.pending()) == 2 * n
+        assert frames._latest is not None and n - frames.sync.queue_size <= frames._latest[0] <= n
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)

@@ -23,6 +23,7 @@ from workcell.records import RGBDFrame
 from workcell.ros.action_client import SafeActionClient
 from workcell.ros.conversions import pose_to_msg, rgbd_from_msgs, stamp_to_ns
 from workcell.ros.qos import sensor_qos
+from workcell.ros.sync import StampSynchronizer
 from workcell.ros.tf_buffer import TfBuffer, TfListener
 
 FAILURE_NAMES = {
@@ -52,46 +53,31 @@ class CameraFrames:
         self.tf = TfBuffer()
         self._tf_listener = TfListener(node, self.tf)
         self._cond = threading.Condition()
-        self._color: dict[int, Image] = {}
-        self._depth: dict[int, Image] = {}
+        self.sync = StampSynchronizer(2, self._on_pair, queue_size=10)
         self._info: CameraInfo | None = None
         self._latest: tuple[int, Image, Image, CameraInfo] | None = None
         self.count = 0
         q = sensor_qos()
-        node.create_subscription(Image, C.TOPIC_COLOR_IMAGE, self._on_color, q, callback_group=callback_group)
-        node.create_subscription(Image, C.TOPIC_DEPTH_IMAGE, self._on_depth, q, callback_group=callback_group)
+        node.create_subscription(Image, C.TOPIC_COLOR_IMAGE, lambda m: self.sync.add_msg(0, m), q,
+                                 callback_group=callback_group)
+        node.create_subscription(Image, C.TOPIC_DEPTH_IMAGE, lambda m: self.sync.add_msg(1, m), q,
+                                 callback_group=callback_group)
         node.create_subscription(CameraInfo, C.TOPIC_COLOR_INFO, self._on_info, q, callback_group=callback_group)
 
-    def _pair(self, stamp: int) -> None:
-        if stamp in self._color and stamp in self._depth and self._info is not None:
-            with self._cond:
-                self._latest = (stamp, self._color.pop(stamp), self._depth.pop(stamp), self._info)
-                self.count += 1
-                # drop anything older than the pair just made
-                for d in (self._color, self._depth):
-                    for k in [k for k in d if k <= stamp]:
-                        del d[k]
-                self._cond.notify_all()
-
-    def _on_color(self, msg: Image) -> None:
-        s = stamp_to_ns(msg.header.stamp)
-        self._color[s] = msg
-        self._trim(self._color)
-        self._pair(s)
-
-    def _on_depth(self, msg: Image) -> None:
-        s = stamp_to_ns(msg.header.stamp)
-        self._depth[s] = msg
-        self._trim(self._depth)
-        self._pair(s)
+    def _on_pair(self, color: Image, depth: Image) -> None:
+        # the sync pairs under its lock; the subscriptions can run in parallel threads (a
+        # multi-threaded executor with a reentrant group): a hand-kept pairing once had both
+        # callbacks of one stamp pop the same pair (KeyError; the planner stopped, CI of stop 23)
+        stamp = stamp_to_ns(color.header.stamp)
+        with self._cond:
+            if self._info is None:
+                return
+            self._latest = (stamp, color, depth, self._info)
+            self.count += 1
+            self._cond.notify_all()
 
     def _on_info(self, msg: CameraInfo) -> None:
         self._info = msg
-
-    @staticmethod
-    def _trim(d: dict) -> None:
-        while len(d) > 10:
-            del d[min(d)]
 
     def fresh(self, timeout_s: float = 10.0) -> RGBDFrame:
         """A frame that arrived after this call (skipping ``skip`` more), as an RGBDFrame in `world`."""
