@@ -37,6 +37,8 @@
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session18 --out benchmarks/results/apex_val_merge_session18
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session18b --out benchmarks/results/apex_val_merge_session18b
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session18c --out benchmarks/results/apex_val_merge_session18c
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session19 --checkpoints runs/apex_s19/best.pt \
+        --out benchmarks/results/apex_val_select_session19
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session14 \
         --checkpoints $(ls runs/apex_s14*/val_0*.pt | awk -F'val_|[.]pt' '$2 % 1000 == 0' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session14
@@ -267,6 +269,16 @@ the merge). Candidates: the shipped model as it is (`as_is`) and `merge0.2_keep_
 segmentation scores cannot change much (ids only), so the rule is not the margin's: `merge0.2_keep_id` replaces
 `as_is` if it has fewer ID switches per video, a MOTA not lower, a score at most 0.005 below and arm rate >= 0.8;
 then the test split is run once with the setting chosen here.
+It chose `merge0.2_keep_id` (shipped since session 18).
+`--rule session19` (fixed while the run trained, before any of its checkpoints was scored): session 10c's stage 2
+trained again from the same stage-1 weights (models/apex_cpu/model.pt at commit fc3bb87) with the same settings,
+for 56 min (the issue's 2 h with stage 1's 60), on the 2,000 training videos of the thesis's P2D size instead of
+800, and in fp32 (session 18d: the earlier runs on AVX-512 CPUs without bf16 instructions trained in emulated bf16,
+about 1.5x slower per iteration). Candidates: the shipped model as it is (`shipped:as_is`) and the run's best.pt
+(the training's own choice on 20 val videos) read with the shipped options (`shipped_read_merge`), on the 200 val
+videos. The new weights replace the shipped ones only with the session-10c margin (score at least 0.01 above, MOTA
+at most 5 below, arm rate >= 0.8, at most 1 ID switch per video); then the frame rate is measured and the test
+split run once.
 """
 
 from __future__ import annotations
@@ -300,6 +312,8 @@ SETTINGS: dict[str, dict[str, float | str]] = {
     **{f"merge{d}": {"merge_colour": d, "merge_min_border": 4} for d in (0.1, 0.2, 0.3)},  # fragments merged (18)
     **{f"merge0.2_what{w}": {"merge_colour": 0.2, "merge_min_border": 4, "merge_what": w} for w in (0.05, 0.1, 0.15)},
     "merge0.2_keep_id": {"merge_colour": 0.2, "merge_min_border": 4, "merge_keep_id": "true"},  # session 18c
+    "shipped_read_merge": {"pres_threshold": 0.7, "readout": "posterior", "readout_size": 128, "readout_local": "true",
+                           "merge_colour": 0.2, "merge_min_border": 4, "merge_keep_id": "true"},  # 10c + 18 (session 19)
 }
 MARGIN, MOTA_DROP, WORSE = 0.01, 5.0, 0.005  # --rule session10 / session10b
 COLS = [("ari_fg", "ARI-FG"), ("ari_fg_one_object", "ARI-FG 1 obj."), ("ari_fg_two_plus", "ARI-FG 2+ obj."), ("msc_fg", "MSC-FG"), ("ari", "ARI"), ("mot_mota", "MOTA"),
@@ -443,6 +457,7 @@ RULES: dict[str, Rule] = {
     "session18c": Rule("settings", ("as_is", "merge0.2_keep_id"), choose_session18c, lambda r, c: (
         f"Rule (session18c): `merge0.2_keep_id` if it has fewer ID switches per video than `as_is`, a MOTA not lower, "
         f"a score at most {WORSE} below and arm rate >= {ARM}, else `as_is` -> **{c}**.")),
+    "session19": Rule("checkpoints", ("shipped_read_merge",), choose_with_margin, _margin_text),
 }
 
 
