@@ -39,6 +39,8 @@
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session18c --out benchmarks/results/apex_val_merge_session18c
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session19 --checkpoints runs/apex_s19/best.pt \
         --out benchmarks/results/apex_val_select_session19
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session19b --checkpoints runs/apex_s19b/best.pt \
+        --out benchmarks/results/apex_val_select_session19b
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session14 \
         --checkpoints $(ls runs/apex_s14*/val_0*.pt | awk -F'val_|[.]pt' '$2 % 1000 == 0' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session14
@@ -279,6 +281,11 @@ about 1.5x slower per iteration). Candidates: the shipped model as it is (`shipp
 videos. The new weights replace the shipped ones only with the session-10c margin (score at least 0.01 above, MOTA
 at most 5 below, arm rate >= 0.8, at most 1 ID switch per video); then the frame rate is measured and the test
 split run once.
+It chose `shipped:as_is` (0.591 against 0.647).
+`--rule session19b` (fixed after session19 was scored, before the run started): the same run on two torch threads
+(`--threads 2`), which on this Xeon take 0.705 s per step against 1.016 on one
+(benchmarks/results/apex_step_time_session19.md), so that the 56 min hold about as many iterations as session 10c's
+3,871; candidates and margin as session19.
 """
 
 from __future__ import annotations
@@ -458,6 +465,7 @@ RULES: dict[str, Rule] = {
         f"Rule (session18c): `merge0.2_keep_id` if it has fewer ID switches per video than `as_is`, a MOTA not lower, "
         f"a score at most {WORSE} below and arm rate >= {ARM}, else `as_is` -> **{c}**.")),
     "session19": Rule("checkpoints", ("shipped_read_merge",), choose_with_margin, _margin_text),
+    "session19b": Rule("checkpoints", ("shipped_read_merge",), choose_with_margin, _margin_text),
 }
 
 
