@@ -17,7 +17,8 @@
 # The shipped runs used bf16 autocast on a CPU with native bf16; on one without it (session 14: an AMD EPYC,
 # AVX2 only) training runs in fp32 (workcell.numerics), an APEX step takes about 1.0 s on one thread instead of
 # 0.58 s (0.69 s on two; benchmarks/results/apex_step_time.md), so
-# about 1.7x as long, and the weights differ (other arithmetic).
+# about 1.7x as long, and the weights differ (other arithmetic). Session 19's Intel Xeon (AVX-512, no bf16
+# instructions): 1.02 s per step on one thread, 0.71 s on two (benchmarks/results/apex_step_time_session19.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 usage() { sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; }
