@@ -54,8 +54,9 @@ def test_queue_bound_and_slop() -> None:
 
 def test_planner_camera_frames_pair_colour_and_depth_fed_from_parallel_threads() -> None:
     """The planner's CameraFrames on a real rclpy node, its colour and depth inputs fed from two
-    threads at once, as a multi-threaded executor with a reentrant group does: every stamp is
-    paired exactly once and nothing raises (a hand-kept pairing once popped one pair twice)."""
+    threads at once, as a multi-threaded executor with a reentrant group does: nothing raises and
+    every message is paired once, dropped or still waiting, never used twice (a hand-kept pairing
+    once popped one pair twice in CI; not reproduced under this stress, so this guards the count)."""
     import threading
 
     import rclpy

@@ -45,6 +45,8 @@ class CameraFrames:
     skip: frames dropped after the call. 2, because when a motion or a scene reset returns, up
     to two older frames can still be on their way (sim_bridge finishes frame k in a second thread
     while it renders k+1); with 1, a test once saw the pre-reset layout and found nothing to do.
+    Colour and depth are paired by a StampSynchronizer (thread-safe; queue of 10 per input); pairs
+    completed before the first camera_info are dropped.
     """
 
     def __init__(self, node: Node, callback_group=None, skip: int = 2) -> None:  # noqa: ANN001
