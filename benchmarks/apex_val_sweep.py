@@ -41,6 +41,7 @@
         --out benchmarks/results/apex_val_select_session19
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session19b --checkpoints runs/apex_s19b/best.pt \
         --out benchmarks/results/apex_val_select_session19b
+    .venv/bin/python benchmarks/apex_val_sweep.py --rule session20 --out benchmarks/results/apex_val_merge_session20
     .venv/bin/python benchmarks/apex_val_sweep.py --rule session14 \
         --checkpoints $(ls runs/apex_s14*/val_0*.pt | awk -F'val_|[.]pt' '$2 % 1000 == 0' | paste -sd,) \
         --out benchmarks/results/apex_val_select_session14
@@ -286,6 +287,14 @@ It chose `shipped:as_is` (0.591 against 0.647).
 (`--threads 2`), which on this Xeon take 0.705 s per step against 1.016 on one
 (benchmarks/results/apex_step_time_session19.md), so that the 56 min hold about as many iterations as session 10c's
 3,871; candidates and margin as session19.
+`--rule session20` (fixed before any val video was scored with it): a merged segment's id carried on after the track
+that owned it left (`ApexConfig.merge_carry_id`). Session 18c found that most of the merge's extra ID switches come
+from a group's oldest member leaving it: the group then publishes a remaining member's own id. With the option each
+present track remembers the id it was published under and keeps publishing it while no present track owns that id.
+Candidates: the shipped model as it is (`as_is`, `merge_keep_id` on) and `merge0.2_carry_id` (the same with
+`merge_carry_id`), on the 200 val videos. Ids only, so session 18c's rule: `merge0.2_carry_id` replaces `as_is` if it
+has fewer ID switches per video, a MOTA not lower, a score at most 0.005 below and arm rate >= 0.8; then the test
+split is run once with the setting chosen here.
 """
 
 from __future__ import annotations
@@ -319,6 +328,8 @@ SETTINGS: dict[str, dict[str, float | str]] = {
     **{f"merge{d}": {"merge_colour": d, "merge_min_border": 4} for d in (0.1, 0.2, 0.3)},  # fragments merged (18)
     **{f"merge0.2_what{w}": {"merge_colour": 0.2, "merge_min_border": 4, "merge_what": w} for w in (0.05, 0.1, 0.15)},
     "merge0.2_keep_id": {"merge_colour": 0.2, "merge_min_border": 4, "merge_keep_id": "true"},  # session 18c
+    "merge0.2_carry_id": {"merge_colour": 0.2, "merge_min_border": 4, "merge_keep_id": "true",
+                          "merge_carry_id": "true"},  # session 20
     "shipped_read_merge": {"pres_threshold": 0.7, "readout": "posterior", "readout_size": 128, "readout_local": "true",
                            "merge_colour": 0.2, "merge_min_border": 4, "merge_keep_id": "true"},  # 10c + 18 (session 19)
 }
@@ -382,6 +393,14 @@ def choose_session18c(rows: dict[str, dict]) -> str:
     ok = (new["mot_id_switches_per_video"] < base["mot_id_switches_per_video"] and new["mot_mota"] >= base["mot_mota"]
           and score(new) >= score(base) - WORSE and new["robot_segmented_rate"] >= ARM)
     return "merge0.2_keep_id" if ok else "as_is"
+
+
+def choose_session20(rows: dict[str, dict]) -> str:
+    """The session-20 rule (module docstring): ``merge0.2_carry_id`` if it switches ids less and loses nothing else."""
+    base, new = rows["as_is"], rows["merge0.2_carry_id"]
+    ok = (new["mot_id_switches_per_video"] < base["mot_id_switches_per_video"] and new["mot_mota"] >= base["mot_mota"]
+          and score(new) >= score(base) - WORSE and new["robot_segmented_rate"] >= ARM)
+    return "merge0.2_carry_id" if ok else "as_is"
 
 
 def _margin_over_as_is(rows: dict[str, dict]) -> str:
@@ -466,6 +485,9 @@ RULES: dict[str, Rule] = {
         f"a score at most {WORSE} below and arm rate >= {ARM}, else `as_is` -> **{c}**.")),
     "session19": Rule("checkpoints", ("shipped_read_merge",), choose_with_margin, _margin_text),
     "session19b": Rule("checkpoints", ("shipped_read_merge",), choose_with_margin, _margin_text),
+    "session20": Rule("settings", ("as_is", "merge0.2_carry_id"), choose_session20, lambda r, c: (
+        f"Rule (session20): `merge0.2_carry_id` if it has fewer ID switches per video than `as_is`, a MOTA not lower, "
+        f"a score at most {WORSE} below and arm rate >= {ARM}, else `as_is` -> **{c}**.")),
 }
 
 

@@ -244,9 +244,18 @@ def test_pipeline_with_merged_segments_boxes_cover_them():
     model.cfg = dataclasses.replace(cfg, merge_keep_id=True)
     pipe = ApexPipeline(model)
     merged = pipe.process(frames[0])
-    assert pipe.published == [set(np.unique(merged.instance_mask).tolist()) - {0}]  # for merge_keep_id next frame
+    # for merge_keep_id next frame: every present track and the id published on it (its group's)
+    assert set(pipe.published[0].values()) == set(np.unique(merged.instance_mask).tolist()) - {0}
+    assert {o.mask_id for o in merged.objects} == set(pipe.published[0].values())
     pipe.reset()
     assert pipe.published is None
+    model.cfg = dataclasses.replace(cfg, merge_keep_id=True, merge_carry_id=True)
+    pipe = ApexPipeline(model)
+    for f in frames:  # carried ids: every published label is one detection's, the detections' ids are distinct
+        est = pipe.process(f)
+        labels = set(np.unique(est.instance_mask).tolist()) - {0}
+        assert sorted(o.mask_id for o in est.objects) == sorted(labels)
+        assert all(o.id == str(o.mask_id) for o in est.objects)
     model.cfg = dataclasses.replace(cfg, merge_colour=0.0)
     plain = ApexPipeline(model).process(frames[0])
     assert len(np.unique(merged.instance_mask)) <= len(np.unique(plain.instance_mask))
@@ -699,9 +708,9 @@ def test_merge_segments_joins_touching_fragments_of_one_colour():
     assert torch.equal(joined[0][comp[0] == 4].unique(), torch.tensor([4]))
     assert torch.equal(merge_segments(comp, frame, ids, cfg, z), merged)  # merge_what 0: z_what unused
     # merge_keep_id: the group keeps the id published in the previous frame (7, component 1), not the oldest (3)
-    kept = merge_segments(comp, frame, ids, dataclasses.replace(cfg, merge_keep_id=True), published=[{7, 5}])
+    kept = merge_segments(comp, frame, ids, dataclasses.replace(cfg, merge_keep_id=True), published=[{7: 7, 5: 5}])
     assert torch.equal(kept[0][comp[0] == 2].unique(), torch.tensor([1]))
-    assert torch.equal(merge_segments(comp, frame, ids, cfg, published=[{7}]), merged)  # off: the oldest
+    assert torch.equal(merge_segments(comp, frame, ids, cfg, published=[{7: 7}]), merged)  # off: the oldest
     assert get_preset("test").merge_colour == 0.0
     for bad in ({"merge_colour": -0.1}, {"merge_min_border": 0}, {"merge_what": 0.1}, {"merge_colour": 0.2, "merge_what": 3.0}):
         with pytest.raises(ConfigError):
@@ -716,3 +725,40 @@ def test_argmax_channels_is_torchs_argmax():
     x[0, 5, 0, 0] = float("-inf")
     assert torch.equal(argmax_channels(x), x.argmax(1))
     assert torch.equal(argmax_channels(x.round()), x.round().argmax(1))
+
+
+def test_carry_ids_keeps_a_merged_segments_id_after_its_owner_left():
+    from apex_tracker.model import carry_ids, published_ids
+
+    # frame t: tracks 3 and 5 (components 1, 2) merged, published as 3; track 8 (component 3) alone
+    ids = torch.tensor([[3, 5, 8]])
+    members = torch.zeros(1, 4, 6, dtype=torch.long)
+    members[0, :, 0:2], members[0, :, 2:4], members[0, :, 4:6] = 1, 2, 3
+    comp = members.clone()
+    comp[members == 2] = 1  # the group under its representative (component 1, track 3)
+    track = torch.tensor([[0, 3, 3, 8]])[0][comp]
+    pub = published_ids(members, track, ids)
+    assert pub == [{3: 3, 5: 3, 8: 8}]
+    # frame t+1: track 3 has left; track 5 (now component 1) is alone, track 8 too, track 9 is new
+    ids1 = torch.tensor([[5, 8, 9]])
+    members1 = torch.zeros(1, 4, 6, dtype=torch.long)
+    members1[0, :, 0:3], members1[0, :, 3:5], members1[0, :, 5:6] = 1, 2, 3
+    track1 = torch.tensor([[0, 5, 8, 9]])[0][members1]
+    carried = carry_ids(members1, members1, track1, ids1, pub)
+    assert torch.equal(carried[members1 == 1].unique(), torch.tensor([3]))  # 5 keeps publishing its group's id
+    assert torch.equal(carried[members1 == 2].unique(), torch.tensor([8]))  # published under its own id before
+    assert torch.equal(carried[members1 == 3].unique(), torch.tensor([9]))  # new: its own id
+    assert published_ids(members1, carried, ids1) == [{5: 3, 8: 8, 9: 9}]  # and remembers it next frame
+    # the owner back in the frame (track 3 present again) keeps its id; 5 falls back to its own
+    ids2 = torch.tensor([[3, 5, 8]])
+    track2 = torch.tensor([[0, 3, 5, 8]])[0][members]
+    again = carry_ids(members, members, track2, ids2, [{3: 3, 5: 3, 8: 8}])
+    assert torch.equal(again, track2)
+    # two segments that both were published as 3 (a group split after 3 left): the older one carries it
+    ids3 = torch.tensor([[5, 6]])
+    members3 = torch.zeros(1, 2, 2, dtype=torch.long)
+    members3[0, :, 0], members3[0, :, 1] = 1, 2
+    track3 = torch.tensor([[0, 5, 6]])[0][members3]
+    split = carry_ids(members3, members3, track3, ids3, [{5: 3, 6: 3}])
+    assert torch.equal(split[members3 == 1].unique(), torch.tensor([3]))
+    assert torch.equal(split[members3 == 2].unique(), torch.tensor([6]))

@@ -17,10 +17,10 @@ from workcell.errors import CheckpointError, ConfigError
 # max_objects (P, the carried slots) sizes only the recurrent state (ApexState), no weight: it can differ from training
 INFERENCE_FIELDS = ("pres_threshold", "filter_min_mass", "readout", "readout_size", "readout_local", "max_objects",
                     "readout_sigma_scale", "merge_colour", "merge_min_border", "merge_what",
-                    "merge_keep_id")
+                    "merge_keep_id", "merge_carry_id")
 TEXT_FIELDS = ("readout",)  # the others are numbers
 INT_FIELDS = ("readout_size", "max_objects", "merge_min_border")
-BOOL_FIELDS = ("readout_local", "merge_keep_id")
+BOOL_FIELDS = ("readout_local", "merge_keep_id", "merge_carry_id")
 
 
 def cpu_state_dict(model: torch.nn.Module) -> dict[str, torch.Tensor]:

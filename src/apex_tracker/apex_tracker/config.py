@@ -81,6 +81,11 @@ class ApexConfig:
     # members' track ids was published then; the oldest such), instead of always its oldest member's, so its id does
     # not change when an older track joins it. Needs the previous frame's labels (read_video_labels, the pipeline)
     merge_keep_id: bool = False
+    # with merge_colour: the members of a merged segment keep the id it was published under after the track that
+    # owned that id has left (session 20): each present track remembers the id it was last published under and its
+    # group publishes that id (the oldest such) while the id's own track is not present; without it the group takes
+    # a member's own id and the published id changes. Needs the previous frame's labels, as merge_keep_id
+    merge_carry_id: bool = False
     # object filtering by mask mass (training and inference): a candidate counts as present (track id, carried
     # to the next frame) only if its mask m_k exceeds 1/2 (the majority of the mixture weight) in at least this
     # many pixels; the P carried slots are the present ones with the most such pixels. 0 = by presence alone,

@@ -797,15 +797,16 @@ def labels_at(out: FrameOutput, x_hi: Tensor, cfg: ApexConfig) -> tuple[Tensor, 
 
 
 def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig, z_what: Tensor | None = None,
-                   published: list[set[int]] | None = None) -> Tensor:
+                   published: list[dict[int, int]] | None = None) -> Tensor:
     """Fragments of one thing published as one segment (``ApexConfig.merge_colour``; a post-process, not the
     thesis's): comp (B, H, W) component indices (0 = background), frame (B, 3, H, W) in [0, 1] at the same size,
     ids (B, K1) track ids. Two foreground segments touching along >= ``merge_min_border`` 4-neighbour pixel edges
     with mean frame colours within ``merge_colour`` (Euclidean, RGB) join one group (single linkage); each group is
     relabelled to its member with the smallest track id (the oldest track). With ``merge_what`` and ``z_what``
     (B, K1, Dw), touching pairs whose z_what cosine distance is at most ``merge_what`` join too. With
-    ``merge_keep_id`` and ``published`` (per batch element, the track ids published in the previous frame), a group
-    holding such an id is relabelled to that member instead (the oldest such). Returns (B, H, W) component indices."""
+    ``merge_keep_id`` and ``published`` (per batch element, {track id: the id it was published under} of the
+    previous frame, ``published_ids``), a group holding a track published under its own id is relabelled to that
+    member instead (the oldest such). Returns (B, H, W) component indices."""
     K = ids.shape[1] + 1
     out = comp.clone()
     for b in range(comp.shape[0]):
@@ -833,7 +834,7 @@ def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig, z_
         group = group[1:]
         was = np.zeros(K - 1, bool)  # members published under their own id in the previous frame come first
         if cfg.merge_keep_id and published is not None:
-            was = np.isin(tid, list(published[b]))
+            was = np.isin(tid, list(published[b].values()))
         order = np.lexsort((tid, ~was, group))  # by group, then the published first, then the oldest track
         first = order[np.r_[True, group[order][1:] != group[order][:-1]]]
         rep = np.empty(K - 1, np.int64)
@@ -844,26 +845,88 @@ def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig, z_
 
 
 def read_labels(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None,
-                published: list[set[int]] | None = None) -> tuple[Tensor, Tensor]:
+                published: list[dict[int, int]] | None = None) -> tuple[Tensor, Tensor]:
     """The published labels of one frame: at ``cfg.readout_size`` (``labels_at`` on ``frame``, the colour frame
     (B, 3, H', W') in [0, 1] at any resolution, area-resized to readout_size) when that is set and the frame is
     given, else at the model's resolution (``labels_from_output``); with ``cfg.merge_colour`` and a frame, touching
-    segments of one colour merged (``merge_segments``; ``published``: the previous frame's track ids, for
-    ``merge_keep_id``)."""
+    segments of one colour merged (``merge_segments``; ``published``: the previous frame's ``published_ids``, for
+    ``merge_keep_id`` and ``merge_carry_id``). Returns (component indices, published ids), each (B, H, W)."""
+    comp, track, _ = read_labels_published(out, cfg, frame, published)
+    return comp, track
+
+
+def read_labels_published(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None,
+                          published: list[dict[int, int]] | None = None
+                          ) -> tuple[Tensor, Tensor, list[dict[int, int]]]:
+    """``read_labels`` and, per batch element, {track id of each present track: the id it is published under}
+    (``published_ids``), what the next frame's call takes as ``published``."""
     if frame is None or not (cfg.readout_size or cfg.merge_colour > 0):
-        return labels_from_output(out)
+        comp, track = labels_from_output(out)
+        return comp, track, published_ids(comp, track, out.ids)
     S = cfg.readout_size or cfg.image_size
     if tuple(frame.shape[-2:]) != (S, S):
         frame = Fn.interpolate(frame.float(), size=(S, S), mode="area")
     comp = labels_at(out, frame, cfg)[0] if cfg.readout_size else labels_from_output(out)[0]
-    if cfg.merge_colour > 0:
-        comp = merge_segments(comp, frame, out.ids, cfg, out.z_what, published)
-    return comp, _track_image(out, comp)
+    if cfg.merge_colour <= 0:
+        track = _track_image(out, comp)
+        return comp, track, published_ids(comp, track, out.ids)
+    members = comp
+    comp = merge_segments(members, frame, out.ids, cfg, out.z_what, published)
+    track = _track_image(out, comp)
+    if cfg.merge_carry_id and published is not None:
+        track = carry_ids(members, comp, track, out.ids, published)
+    return comp, track, published_ids(members, track, out.ids)
 
 
-def published_ids(track: Tensor) -> list[set[int]]:
-    """(B, H, W) track-id labels -> per batch element the set of published track ids (0, the background, left out)."""
-    return [set(torch.unique(t).tolist()) - {0} for t in track]
+def published_ids(members: Tensor, track: Tensor, ids: Tensor) -> list[dict[int, int]]:
+    """members (B, H, W) component indices before any merge (0 = background), track (B, H, W) the published ids,
+    ids (B, K1) track ids -> per batch element {track id of each component with pixels: the id published on them}
+    (one per component: a merge publishes a whole group under one id)."""
+    res = []
+    for b in range(members.shape[0]):
+        lab = torch.zeros(ids.shape[1] + 1, dtype=track.dtype, device=track.device)
+        lab.scatter_(0, members[b].flatten(), track[b].flatten())  # every pixel of a component holds its id
+        k = torch.unique(members[b])
+        k = k[k > 0]
+        res.append(dict(zip(ids[b, k - 1].tolist(), lab[k].tolist())))
+    return res
+
+
+def carry_ids(members: Tensor, comp: Tensor, track: Tensor, ids: Tensor, published: list[dict[int, int]]) -> Tensor:
+    """``ApexConfig.merge_carry_id``: members (B, H, W) component indices before the merge, comp (B, H, W) after it
+    (each group under its representative), track (B, H, W) the representatives' track ids, ids (B, K1), published
+    the previous frame's ``published_ids``. A segment whose representative was not published under its own id
+    takes the oldest id that one of its members was published under, if no present track owns that id and no other
+    segment took it first (segments in the order of their oldest member). Returns the (B, H, W) published ids."""
+    out = track.clone()
+    for b in range(comp.shape[0]):
+        prev = published[b]
+        rep_of = torch.zeros(ids.shape[1] + 1, dtype=comp.dtype, device=comp.device)
+        rep_of.scatter_(0, members[b].flatten(), comp[b].flatten())  # component -> its group's representative
+        k = torch.unique(members[b])
+        k = k[k > 0].tolist()
+        if not k:
+            continue
+        own = {int(ids[b, c - 1]) for c in k}  # the present tracks' own ids: never carried to another segment
+        groups: dict[int, list[int]] = {}
+        for c in k:
+            groups.setdefault(int(rep_of[c]), []).append(int(ids[b, c - 1]))
+        taken: set[int] = set()
+        lut = {}
+        for r, m in sorted(groups.items(), key=lambda g: min(g[1])):
+            rid = int(ids[b, r - 1])
+            if prev.get(rid) == rid:
+                continue  # published under its own id before: it keeps it
+            cands = sorted({prev[t] for t in m if t in prev} - own - taken)
+            if cands:
+                lut[rid] = cands[0]
+                taken.add(cands[0])
+        if lut:
+            src = torch.tensor(list(lut), dtype=track.dtype, device=track.device)
+            dst = torch.tensor(list(lut.values()), dtype=track.dtype, device=track.device)
+            hit = track[b, ..., None] == src  # (H, W, n)
+            out[b] = torch.where(hit.any(-1), (hit.to(dst.dtype) * dst).sum(-1), track[b])
+    return out
 
 
 def read_video_labels(outs: list[FrameOutput], cfg: ApexConfig, frames: Tensor | None = None) -> list[tuple[Tensor, Tensor]]:
@@ -871,7 +934,7 @@ def read_video_labels(outs: list[FrameOutput], cfg: ApexConfig, frames: Tensor |
     frames (T, 3, H', W') in [0, 1] or None. Returns per frame (component indices, track ids), each (1, ., .)."""
     res, published = [], None
     for t, o in enumerate(outs):
-        comp, track = read_labels(o, cfg, None if frames is None else frames[t : t + 1], published)
-        published = published_ids(track) if cfg.merge_keep_id else None
+        comp, track, pub = read_labels_published(o, cfg, None if frames is None else frames[t : t + 1], published)
+        published = pub if (cfg.merge_keep_id or cfg.merge_carry_id) else None
         res.append((comp, track))
     return res

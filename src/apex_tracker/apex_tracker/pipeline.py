@@ -8,7 +8,8 @@ is resized back (nearest) to the input size. Labels in the mask are track ids
 tracks like any object (APEX does not know which component is the arm). With ``merge_colour`` set in the
 checkpoint (the shipped model since session 18), touching segments of one colour are published as one, under the
 id the group had in the previous frame (``merge_keep_id``) or else the older track id, and that detection's box
-covers the merged pixels.
+covers the merged pixels; with ``merge_carry_id`` a group keeps publishing its id after the track that owned it has
+left (the detection's latent is then its representative track's z_what).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import torch
 import torch.nn.functional as Fn
 
 from apex_tracker.checkpoint import load_model
-from apex_tracker.model import Apex, ApexState, box_to_pixels, published_ids, read_labels
+from apex_tracker.model import Apex, ApexState, box_to_pixels, read_labels_published
 from workcell.errors import InputError
 from workcell.numerics import autocast
 from workcell.paths import REPO_ROOT
@@ -42,7 +43,8 @@ class ApexPipeline:
         if threads is not None:
             torch.set_num_threads(threads)
         self.state: ApexState | None = None
-        self.published: list[set[int]] | None = None  # the previous frame's track ids (merge_keep_id)
+        # the previous frame's {track id: published id} (merge_keep_id, merge_carry_id)
+        self.published: list[dict[int, int]] | None = None
         self.frames_since_reset = 0
 
     def reset(self) -> None:
@@ -75,9 +77,12 @@ class ApexPipeline:
         with autocast(self.cfg.bf16, "cpu"):
             out, self.state = self.model.step(x, self.state, sample=False, need_loss=False)
         t2 = time.perf_counter()
-        _, track = read_labels(out, self.cfg, full, self.published)  # (1, S, S), S the model's size or readout_size
-        self.published = published_ids(track) if self.cfg.merge_keep_id else None
+        # (1, S, S) each, S the model's size or readout_size
+        comp, track, pub = read_labels_published(out, self.cfg, full, self.published)
+        self.published = pub if (self.cfg.merge_keep_id or self.cfg.merge_carry_id) else None
         lab = track[0].numpy()
+        label_of = np.zeros(out.ids.shape[1] + 1, np.int64)  # component -> the id published on its pixels
+        label_of[comp[0].numpy().ravel()] = lab.ravel()
         S = lab.shape[0]
         ys = (np.arange(H) * S // H).astype(int)
         xs = (np.arange(W) * S // W).astype(int)
@@ -89,8 +94,8 @@ class ApexPipeline:
         present_labels = set(np.unique(mask).tolist()) - {0}
         objects = []
         for k in np.argsort(ids):
-            tid = int(ids[k])
-            if tid <= 0 or min(tid, MAX_LABEL) not in present_labels:
+            tid = int(label_of[k + 1])  # the track's own id, or the id its merged group carries (merge_carry_id)
+            if ids[k] <= 0 or tid <= 0 or min(tid, MAX_LABEL) not in present_labels:
                 continue
             if self.cfg.merge_colour > 0:  # a merged segment (model.merge_segments): its box covers its pixels too
                 boxes[k] = _cover(boxes[k], mask == min(tid, MAX_LABEL))
