@@ -762,3 +762,12 @@ def test_carry_ids_keeps_a_merged_segments_id_after_its_owner_left():
     split = carry_ids(members3, members3, track3, ids3, [{5: 3, 6: 3}])
     assert torch.equal(split[members3 == 1].unique(), torch.tensor([3]))
     assert torch.equal(split[members3 == 2].unique(), torch.tensor([6]))
+    # a component with no track id (-1: not present by mass) joined to the group is background in the track image;
+    # it is left out of published_ids and never hands the group the background's 0
+    ids4 = torch.tensor([[5, -1]])
+    comp4 = members3.clone()
+    comp4[members3 == 2] = 1
+    track4 = torch.tensor([[0, 5, 0]])[0][comp4]
+    assert published_ids(members3, track4, ids4) == [{5: 5}]
+    held = carry_ids(members3, comp4, track4, ids4, [{5: 3, -1: 0}])
+    assert torch.equal(held.unique(), torch.tensor([3]))

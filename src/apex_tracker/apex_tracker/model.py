@@ -888,6 +888,7 @@ def published_ids(members: Tensor, track: Tensor, ids: Tensor) -> list[dict[int,
         lab.scatter_(0, members[b].flatten(), track[b].flatten())  # every pixel of a component holds its id
         k = torch.unique(members[b])
         k = k[k > 0]
+        k = k[ids[b, k - 1] > 0]  # a component without a track id (not present by mass) is published as background
         res.append(dict(zip(ids[b, k - 1].tolist(), lab[k].tolist())))
     return res
 
@@ -910,14 +911,15 @@ def carry_ids(members: Tensor, comp: Tensor, track: Tensor, ids: Tensor, publish
         own = {int(ids[b, c - 1]) for c in k}  # the present tracks' own ids: never carried to another segment
         groups: dict[int, list[int]] = {}
         for c in k:
-            groups.setdefault(int(rep_of[c]), []).append(int(ids[b, c - 1]))
+            if int(ids[b, c - 1]) > 0:  # a component without a track id carries nothing (it is background)
+                groups.setdefault(int(rep_of[c]), []).append(int(ids[b, c - 1]))
         taken: set[int] = set()
         lut = {}
         for r, m in sorted(groups.items(), key=lambda g: min(g[1])):
             rid = int(ids[b, r - 1])
             if prev.get(rid) == rid:
                 continue  # published under its own id before: it keeps it
-            cands = sorted({prev[t] for t in m if t in prev} - own - taken)
+            cands = sorted({prev[t] for t in m if prev.get(t, 0) > 0} - own - taken)
             if cands:
                 lut[rid] = cands[0]
                 taken.add(cands[0])
