@@ -43,9 +43,9 @@ case "$1" in
     $WC train apex --config cpu --data data/pushing --out runs/repro_apex_stage2 --init runs/repro_apex_stage1/best.pt \
       --set prop_residual=true --set prop_keep_by_mass=true --set max_objects=8 --set max_scale=0.3 \
       --set inclusive_kl=true --threads 1 --stop-at 3871
-    # the inference options chosen on val in sessions 5, 8, 10 and 18 (benchmarks/apex_val_sweep.py); weights unchanged
+    # the inference options chosen on val in sessions 5, 8, 10, 18 and 20 (benchmarks/apex_val_sweep.py); weights unchanged
     OPTS=(--set pres_threshold=0.7 --set readout=posterior --set readout_size=128 --set readout_local=true
-          --set merge_colour=0.2 --set merge_min_border=4 --set merge_keep_id=true)
+          --set merge_colour=0.2 --set merge_min_border=4 --set merge_keep_id=true --set merge_carry_id=true)
     $PY -m apex_tracker.evaluate --checkpoint runs/repro_apex_stage2/best.pt --data data/pushing --split test \
       "${OPTS[@]}" --out runs/repro_apex_stage2/eval_test.json
     $PY -m apex_tracker.card --run runs/repro_apex_stage2 --out models/apex_cpu_repro \
