@@ -857,25 +857,23 @@ def read_labels(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None,
 
 def read_labels_published(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None,
                           published: list[dict[int, int]] | None = None
-                          ) -> tuple[Tensor, Tensor, list[dict[int, int]]]:
-    """``read_labels`` and, per batch element, {track id of each present track: the id it is published under}
-    (``published_ids``), what the next frame's call takes as ``published``."""
+                          ) -> tuple[Tensor, Tensor, list[dict[int, int]] | None]:
+    """``read_labels`` and, with ``merge_keep_id`` or ``merge_carry_id``, per batch element {track id of each present
+    track: the id it is published under} (``published_ids``), what the next frame's call takes as ``published``
+    (else None)."""
+    keep = cfg.merge_keep_id or cfg.merge_carry_id
     if frame is None or not (cfg.readout_size or cfg.merge_colour > 0):
         comp, track = labels_from_output(out)
-        return comp, track, published_ids(comp, track, out.ids)
+        return comp, track, published_ids(comp, track, out.ids) if keep else None
     S = cfg.readout_size or cfg.image_size
     if tuple(frame.shape[-2:]) != (S, S):
         frame = Fn.interpolate(frame.float(), size=(S, S), mode="area")
-    comp = labels_at(out, frame, cfg)[0] if cfg.readout_size else labels_from_output(out)[0]
-    if cfg.merge_colour <= 0:
-        track = _track_image(out, comp)
-        return comp, track, published_ids(comp, track, out.ids)
-    members = comp
-    comp = merge_segments(members, frame, out.ids, cfg, out.z_what, published)
+    members = labels_at(out, frame, cfg)[0] if cfg.readout_size else labels_from_output(out)[0]
+    comp = merge_segments(members, frame, out.ids, cfg, out.z_what, published) if cfg.merge_colour > 0 else members
     track = _track_image(out, comp)
-    if cfg.merge_carry_id and published is not None:
+    if cfg.merge_colour > 0 and cfg.merge_carry_id and published is not None:
         track = carry_ids(members, comp, track, out.ids, published)
-    return comp, track, published_ids(members, track, out.ids)
+    return comp, track, published_ids(members, track, out.ids) if keep else None
 
 
 def published_ids(members: Tensor, track: Tensor, ids: Tensor) -> list[dict[int, int]]:
@@ -936,7 +934,6 @@ def read_video_labels(outs: list[FrameOutput], cfg: ApexConfig, frames: Tensor |
     frames (T, 3, H', W') in [0, 1] or None. Returns per frame (component indices, track ids), each (1, ., .)."""
     res, published = [], None
     for t, o in enumerate(outs):
-        comp, track, pub = read_labels_published(o, cfg, None if frames is None else frames[t : t + 1], published)
-        published = pub if (cfg.merge_keep_id or cfg.merge_carry_id) else None
+        comp, track, published = read_labels_published(o, cfg, None if frames is None else frames[t : t + 1], published)
         res.append((comp, track))
     return res

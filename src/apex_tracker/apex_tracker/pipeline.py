@@ -78,8 +78,7 @@ class ApexPipeline:
             out, self.state = self.model.step(x, self.state, sample=False, need_loss=False)
         t2 = time.perf_counter()
         # (1, S, S) each, S the model's size or readout_size
-        comp, track, pub = read_labels_published(out, self.cfg, full, self.published)
-        self.published = pub if (self.cfg.merge_keep_id or self.cfg.merge_carry_id) else None
+        comp, track, self.published = read_labels_published(out, self.cfg, full, self.published)
         lab = track[0].numpy()
         label_of = np.zeros(out.ids.shape[1] + 1, np.int64)  # component -> the id published on its pixels
         label_of[comp[0].numpy().ravel()] = lab.ravel()
