@@ -142,3 +142,33 @@ def test_step_time_writes_each_variant_and_restores_the_bf16_mode(tmp_path, monk
     assert numerics.bf16_mode() == "auto" and torch.get_num_threads() == threads
     with pytest.raises(SystemExit):
         mod.main(["--variants", "fp16", "--out", str(out)])
+
+
+def test_id_switches_are_sorted_by_what_happened_to_the_two_ids():
+    from workcell.metrics.tracking import MOTEvaluator
+
+    classify = _module("apex_id_switches").classify_switches
+    a, b = np.zeros((8, 8), np.uint16), np.zeros((8, 8), np.uint16)
+    a[0:4, 0:4], b[4:8, 4:8] = 1, 1  # the pixels of two objects
+
+    def run(preds: list[np.ndarray], gts: list[np.ndarray] | None = None) -> list[tuple[str, bool]]:
+        ev = MOTEvaluator(min_pixels=0)
+        ev.start_video()
+        for t, p in enumerate(preds):
+            ev.add_label_frame(a + 2 * b if gts is None else gts[t], p)
+        return classify(ev.acc.mot_events)
+
+    same = (a * 3 + b * 5).astype(np.uint16)
+    assert run([same, same, same]) == []
+    # object 1's id 3 disappears and a new id 7 covers it
+    assert run([same, (a * 7 + b * 5).astype(np.uint16)]) == [("old id gone, new id new", False)]
+    # ... an id published before (8, on the background in frame 0) takes it over
+    first = same.copy()
+    first[7, 0] = 8
+    first[6, 0] = 8
+    assert run([first, (a * 8 + b * 5).astype(np.uint16)]) == [("old id gone, new id older", False)]
+    # the two ids swap: each object's old id is still published
+    assert sorted(run([same, (a * 5 + b * 3).astype(np.uint16)])) == [("old id still published", False)] * 2
+    # object 1 out of view for a frame, then back under a new id
+    assert run([same, (b * 5).astype(np.uint16), (a * 9 + b * 5).astype(np.uint16)],
+               [a + 2 * b, 2 * b, a + 2 * b]) == [("old id gone, new id new", True)]
