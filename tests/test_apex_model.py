@@ -744,7 +744,8 @@ def test_carry_ids_keeps_a_merged_segments_id_after_its_owner_left():
     members1 = torch.zeros(1, 4, 6, dtype=torch.long)
     members1[0, :, 0:3], members1[0, :, 3:5], members1[0, :, 5:6] = 1, 2, 3
     track1 = torch.tensor([[0, 5, 8, 9]])[0][members1]
-    carried = carry_ids(members1, members1, track1, ids1, pub)
+    assert torch.equal(carry_ids(members1, members1, ids1, [{}]), track1)  # nothing published before: own ids
+    carried = carry_ids(members1, members1, ids1, pub)
     assert torch.equal(carried[members1 == 1].unique(), torch.tensor([3]))  # 5 keeps publishing its group's id
     assert torch.equal(carried[members1 == 2].unique(), torch.tensor([8]))  # published under its own id before
     assert torch.equal(carried[members1 == 3].unique(), torch.tensor([9]))  # new: its own id
@@ -752,14 +753,15 @@ def test_carry_ids_keeps_a_merged_segments_id_after_its_owner_left():
     # the owner back in the frame (track 3 present again) keeps its id; 5 falls back to its own
     ids2 = torch.tensor([[3, 5, 8]])
     track2 = torch.tensor([[0, 3, 5, 8]])[0][members]
-    again = carry_ids(members, members, track2, ids2, [{3: 3, 5: 3, 8: 8}])
+    again = carry_ids(members, members, ids2, [{3: 3, 5: 3, 8: 8}])
     assert torch.equal(again, track2)
     # two segments that both were published as 3 (a group split after 3 left): the older one carries it
     ids3 = torch.tensor([[5, 6]])
     members3 = torch.zeros(1, 2, 2, dtype=torch.long)
     members3[0, :, 0], members3[0, :, 1] = 1, 2
     track3 = torch.tensor([[0, 5, 6]])[0][members3]
-    split = carry_ids(members3, members3, track3, ids3, [{5: 3, 6: 3}])
+    split = carry_ids(members3, members3, ids3, [{5: 3, 6: 3}])
+    assert torch.equal(split[members3 == 2], track3[members3 == 2])
     assert torch.equal(split[members3 == 1].unique(), torch.tensor([3]))
     assert torch.equal(split[members3 == 2].unique(), torch.tensor([6]))
     # a component with no track id (-1: not present by mass) joined to the group is background in the track image;
@@ -769,5 +771,5 @@ def test_carry_ids_keeps_a_merged_segments_id_after_its_owner_left():
     comp4[members3 == 2] = 1
     track4 = torch.tensor([[0, 5, 0]])[0][comp4]
     assert published_ids(members3, track4, ids4) == [{5: 5}]
-    held = carry_ids(members3, comp4, track4, ids4, [{5: 3, -1: 0}])
+    held = carry_ids(members3, comp4, ids4, [{5: 3, -1: 0}])
     assert torch.equal(held.unique(), torch.tensor([3]))

@@ -870,10 +870,17 @@ def read_labels_published(out: FrameOutput, cfg: ApexConfig, frame: Tensor | Non
         frame = Fn.interpolate(frame.float(), size=(S, S), mode="area")
     members = labels_at(out, frame, cfg)[0] if cfg.readout_size else labels_from_output(out)[0]
     comp = merge_segments(members, frame, out.ids, cfg, out.z_what, published) if cfg.merge_colour > 0 else members
-    track = _track_image(out, comp)
     if cfg.merge_colour > 0 and cfg.merge_carry_id and published is not None:
-        track = carry_ids(members, comp, track, out.ids, published)
+        track = carry_ids(members, comp, out.ids, published)
+    else:
+        track = _track_image(out, comp)
     return comp, track, published_ids(members, track, out.ids) if keep else None
+
+
+def component_values(comp: Tensor, values: Tensor, n: int) -> Tensor:
+    """comp (H, W) component indices in [0, n), values (H, W) one value per component (every pixel of a component
+    holds the same) -> (n,) that value per component (0 for components without pixels)."""
+    return torch.zeros(n, dtype=values.dtype, device=values.device).scatter_(0, comp.flatten(), values.flatten())
 
 
 def published_ids(members: Tensor, track: Tensor, ids: Tensor) -> list[dict[int, int]]:
@@ -882,8 +889,7 @@ def published_ids(members: Tensor, track: Tensor, ids: Tensor) -> list[dict[int,
     (one per component: a merge publishes a whole group under one id)."""
     res = []
     for b in range(members.shape[0]):
-        lab = torch.zeros(ids.shape[1] + 1, dtype=track.dtype, device=track.device)
-        lab.scatter_(0, members[b].flatten(), track[b].flatten())  # every pixel of a component holds its id
+        lab = component_values(members[b], track[b], ids.shape[1] + 1)
         k = torch.unique(members[b])
         k = k[k > 0]
         k = k[ids[b, k - 1] > 0]  # a component without a track id (not present by mass) is published as background
@@ -891,42 +897,32 @@ def published_ids(members: Tensor, track: Tensor, ids: Tensor) -> list[dict[int,
     return res
 
 
-def carry_ids(members: Tensor, comp: Tensor, track: Tensor, ids: Tensor, published: list[dict[int, int]]) -> Tensor:
+def carry_ids(members: Tensor, comp: Tensor, ids: Tensor, published: list[dict[int, int]]) -> Tensor:
     """``ApexConfig.merge_carry_id``: members (B, H, W) component indices before the merge, comp (B, H, W) after it
-    (each group under its representative), track (B, H, W) the representatives' track ids, ids (B, K1), published
-    the previous frame's ``published_ids``. A segment whose representative was not published under its own id
-    takes the oldest id that one of its members was published under, if no present track owns that id and no other
-    segment took it first (segments in the order of their oldest member). Returns the (B, H, W) published ids."""
-    out = track.clone()
+    (each group under its representative), ids (B, K1), published the previous frame's ``published_ids``. Each
+    segment is published under its representative's track id, except that a segment whose representative was not
+    published under its own id takes the oldest id that one of its members was published under, if no present track
+    owns that id and no other segment took it first (segments in the order of their oldest member). Returns the
+    (B, H, W) published ids."""
+    lab = torch.cat([torch.zeros_like(ids[:, :1]), ids.clamp_min(0)], 1)  # (B, 1+K1) component -> published id
     for b in range(comp.shape[0]):
         prev = published[b]
-        rep_of = torch.zeros(ids.shape[1] + 1, dtype=comp.dtype, device=comp.device)
-        rep_of.scatter_(0, members[b].flatten(), comp[b].flatten())  # component -> its group's representative
-        k = torch.unique(members[b])
-        k = k[k > 0].tolist()
-        if not k:
-            continue
+        rep_of = component_values(members[b], comp[b], ids.shape[1] + 1)  # component -> its group's representative
+        k = [c for c in torch.unique(members[b]).tolist() if c > 0 and int(ids[b, c - 1]) > 0]  # with a track id
         own = {int(ids[b, c - 1]) for c in k}  # the present tracks' own ids: never carried to another segment
         groups: dict[int, list[int]] = {}
         for c in k:
-            if int(ids[b, c - 1]) > 0:  # a component without a track id carries nothing (it is background)
-                groups.setdefault(int(rep_of[c]), []).append(int(ids[b, c - 1]))
+            groups.setdefault(int(rep_of[c]), []).append(int(ids[b, c - 1]))
         taken: set[int] = set()
-        lut = {}
         for r, m in sorted(groups.items(), key=lambda g: min(g[1])):
             rid = int(ids[b, r - 1])
             if prev.get(rid) == rid:
                 continue  # published under its own id before: it keeps it
             cands = sorted({prev[t] for t in m if prev.get(t, 0) > 0} - own - taken)
             if cands:
-                lut[rid] = cands[0]
+                lab[b, r] = cands[0]
                 taken.add(cands[0])
-        if lut:
-            src = torch.tensor(list(lut), dtype=track.dtype, device=track.device)
-            dst = torch.tensor(list(lut.values()), dtype=track.dtype, device=track.device)
-            hit = track[b, ..., None] == src  # (H, W, n)
-            out[b] = torch.where(hit.any(-1), (hit.to(dst.dtype) * dst).sum(-1), track[b])
-    return out
+    return torch.gather(lab, 1, comp.flatten(1)).view_as(comp)
 
 
 def read_video_labels(outs: list[FrameOutput], cfg: ApexConfig, frames: Tensor | None = None) -> list[tuple[Tensor, Tensor]]:

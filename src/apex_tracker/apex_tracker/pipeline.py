@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as Fn
 
 from apex_tracker.checkpoint import load_model
-from apex_tracker.model import Apex, ApexState, box_to_pixels, read_labels_published
+from apex_tracker.model import Apex, ApexState, box_to_pixels, component_values, read_labels_published
 from workcell.errors import InputError
 from workcell.numerics import autocast
 from workcell.paths import REPO_ROOT
@@ -80,8 +80,7 @@ class ApexPipeline:
         # (1, S, S) each, S the model's size or readout_size
         comp, track, self.published = read_labels_published(out, self.cfg, full, self.published)
         lab = track[0].numpy()
-        label_of = np.zeros(out.ids.shape[1] + 1, np.int64)  # component -> the id published on its pixels
-        label_of[comp[0].numpy().ravel()] = lab.ravel()
+        label_of = component_values(comp[0], track[0], out.ids.shape[1] + 1).numpy()  # component -> its published id
         S = lab.shape[0]
         ys = (np.arange(H) * S // H).astype(int)
         xs = (np.arange(W) * S // W).astype(int)
