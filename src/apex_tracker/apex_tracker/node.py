@@ -39,7 +39,7 @@ from workcell.constants import (
     TOPIC_COLOR_INFO,
     ns_topic,
 )
-from workcell.errors import InputError, WorkcellError
+from workcell.errors import InputError
 from workcell.numerics import bf16_autocast
 from workcell.records import CameraModel, RGBDFrame, SceneEstimate
 from workcell.ros.conversions import (
@@ -53,6 +53,7 @@ from workcell.ros.conversions import (
     stamp_to_ns,
 )
 from workcell.ros.diagnostics import NodeStats, attach_diagnostics
+from workcell.ros.latest_frame import LatestFrameWorker
 from workcell.ros.qos import describe_qos, latched_qos, sensor_qos
 
 
@@ -124,13 +125,11 @@ class ApexNode(Node):
         self.camera: CameraModel | None = None
         self.last_stamp: int | None = None
         self.last_labels: tuple[int, ...] | None = None
-        self._pending: Image | None = None
-        self._cv = threading.Condition()
         self._model_lock = threading.Lock()
         self.time_jump_resets = 0
-        self._stop = False
-        self._worker = threading.Thread(target=self._loop, name="apex_worker", daemon=True)
-        self._worker.start()
+        self.worker: LatestFrameWorker[Image] = LatestFrameWorker(
+            self._process_locked, self.stats, self.get_logger(), name="apex_worker", what="APEX")
+        self.worker.start()
         self.get_logger().info(f"apex_tracker: {color_topic} [{describe_qos(qos)}] -> {ns}/*")
 
     # --- parameters / services ------------------------------------------------------------------
@@ -164,27 +163,11 @@ class ApexNode(Node):
     # --- frames ------------------------------------------------------------------------------
     def _on_image(self, msg: Image) -> None:
         self.stats.frame_in()
-        with self._cv:
-            if self._pending is not None:
-                self.stats.drop()
-            self._pending = msg
-            self._cv.notify()
+        self.worker.submit(msg)  # a frame still waiting for the worker is replaced (a drop)
 
-    def _loop(self) -> None:
-        while True:
-            with self._cv:
-                while self._pending is None and not self._stop:
-                    self._cv.wait(0.5)
-                if self._stop:
-                    return
-                msg, self._pending = self._pending, None
-            try:
-                with self._model_lock:
-                    self._process(msg)
-            except WorkcellError as exc:
-                self.get_logger().warning(f"frame rejected: {self.stats.rejected(exc)}")
-            except Exception as exc:  # noqa: BLE001 - a node must keep running; reported on /diagnostics
-                self.get_logger().error(f"APEX failed on a frame: {self.stats.rejected(exc)}")
+    def _process_locked(self, msg: Image) -> None:
+        with self._model_lock:  # the worker's inference vs the reset service
+            self._process(msg)
 
     def _process(self, msg: Image) -> None:
         t0 = time.monotonic()
@@ -213,10 +196,7 @@ class ApexNode(Node):
         self.stats.frame_out(latency_s=time.monotonic() - t0)
 
     def destroy_node(self) -> None:
-        with self._cv:
-            self._stop = True
-            self._cv.notify()
-        self._worker.join(timeout=2.0)
+        self.worker.stop()
         super().destroy_node()
 
 

@@ -53,6 +53,7 @@ from workcell.ros.conversions import (
     stamp_to_ns,
 )
 from workcell.ros.diagnostics import NodeStats, attach_diagnostics
+from workcell.ros.latest_frame import LatestFrameWorker
 from workcell.ros.qos import describe_qos, latched_qos, reliable_qos, sensor_qos
 from workcell.ros.sync import StampSynchronizer
 from workcell.ros.tf_buffer import TfBuffer, TfListener
@@ -118,13 +119,11 @@ class PerceptionNode(Node):
         self.create_subscription(CameraInfo, str(gp("camera_info_topic")), self._on_info, in_qos)
         self.create_service(Trigger, ns_topic(ns, "reset"), self._on_reset)
         attach_diagnostics(self, self.stats)
-        self._pending: tuple[Image, Image, CameraInfo | None] | None = None
-        self._cv = threading.Condition()
-        self._stop = False
         self._sync_dropped = 0
         self.last_labels: tuple[int, ...] | None = None
-        self._worker = threading.Thread(target=self._loop, name="dreamup3d_worker", daemon=True)
-        self._worker.start()
+        self.worker: LatestFrameWorker[tuple[Image, Image, CameraInfo | None]] = LatestFrameWorker(
+            lambda item: self._process(*item), self.stats, self.get_logger(), name="dreamup3d_worker", what="dreamup3d")
+        self.worker.start()
         self.get_logger().info(f"dreamup3d_perception[{mode}]: {color_topic} + {depth_topic} [{describe_qos(in_qos)}] -> {ns}/*")
 
     def _on_params(self, params) -> SetParametersResult:  # noqa: ANN001
@@ -164,26 +163,7 @@ class PerceptionNode(Node):
             self._sync_dropped = self.sync.dropped
 
     def _on_pair(self, color: Image, depth: Image) -> None:
-        with self._cv:
-            if self._pending is not None:
-                self.stats.drop()  # the worker is busy: keep only the latest frame
-            self._pending = (color, depth, self.info)
-            self._cv.notify()
-
-    def _loop(self) -> None:
-        while True:
-            with self._cv:
-                while self._pending is None and not self._stop:
-                    self._cv.wait(0.5)
-                if self._stop:
-                    return
-                item, self._pending = self._pending, None
-            try:
-                self._process(*item)
-            except WorkcellError as exc:
-                self.get_logger().warning(f"frame rejected: {self.stats.rejected(exc)}")
-            except Exception as exc:  # noqa: BLE001 - keep running; reported on /diagnostics
-                self.get_logger().error(f"dreamup3d failed on a frame: {self.stats.rejected(exc)}")
+        self.worker.submit((color, depth, self.info))  # a pair still waiting for the worker is replaced (a drop)
 
     def _process(self, color: Image, depth: Image, info: CameraInfo | None) -> None:
         t0 = time.monotonic()
@@ -217,10 +197,7 @@ class PerceptionNode(Node):
         self.stats.frame_out(latency_s=time.monotonic() - t0)
 
     def destroy_node(self) -> None:
-        with self._cv:
-            self._stop = True
-            self._cv.notify()
-        self._worker.join(timeout=2.0)
+        self.worker.stop()
         super().destroy_node()
 
 
