@@ -35,14 +35,12 @@ WS = WorkspaceConfig(x_min=0.3, x_max=0.7, y_min=-0.3, y_max=0.3, robot_base_xy=
 NO_HAND = HandConfig(enabled=False)  # footprint-only tests of the policy logic
 
 
-def obj(name: str, x: float, y: float, yaw: float = 0.0, latent=None, ext=(0.06, 0.06), period=math.pi,
-        any_grasp: bool | None = None) -> SceneObject:
-    """A test object; one with yaw period 0 is a known symmetric one (any grasp direction) unless told."""
+def obj(name: str, x: float, y: float, yaw: float = 0.0, latent=None, ext=(0.06, 0.06), period=math.pi) -> SceneObject:
+    """A test object; one with yaw period 0 may be grasped from any direction."""
     if latent is None:
         latent = np.eye(8)[sum(map(ord, name)) % 8]
     return SceneObject(id=name, position=np.array([x, y, 0.05]), yaw=yaw, extent=np.array(ext), height=0.1,
-                       latent=np.asarray(latent, np.float32), yaw_period=period,
-                       any_grasp=period == 0.0 if any_grasp is None else any_grasp)
+                       latent=np.asarray(latent, np.float32), yaw_period=period)
 
 
 # --- matching -------------------------------------------------------------------------------
@@ -158,21 +156,6 @@ def test_all_goals_blocked_moves_a_blocker_to_a_free_buffer_place():
                                       rectangle_corners(g.xy, g.yaw, g.extent))
 
 
-def test_an_object_in_the_buffer_may_go_back_after_its_last_allowed_move():
-    """With buffer_return. Session 16: a placed object moved aside for another used up its moves in the buffer and was left there."""
-    e = np.eye(4)
-    current = [obj("a", 0.32, 0.25, latent=e[0])]  # waiting in a buffer place
-    goal = [obj("A", 0.5, 0.0, latent=e[0])]
-    cfg = PlannerConfig(hand=NO_HAND, workspace=WS)
-    match = match_objects(current, goal, cfg.match)
-    spent = PolicyState(moves={"A": cfg.max_moves_per_object})
-    assert decide(current, goal, match, spent, cfg).kind is ActionKind.STUCK  # the move cap holds elsewhere
-    waiting = PolicyState(moves={"A": cfg.max_moves_per_object}, buffered={"A"})
-    assert decide(current, goal, match, waiting, cfg).kind is ActionKind.STUCK  # the option is off by default
-    act = decide(current, goal, match, waiting, replace(cfg, buffer_return=True))
-    assert act.kind is ActionKind.PLACE and act.current == 0
-
-
 class ToyWorld:
     """Objects on a plane; the robot moves the object nearest the pick pose, or fails on purpose."""
 
@@ -259,24 +242,23 @@ def test_a_neighbour_in_the_way_of_the_hand_is_moved_to_the_buffer_first():
     assert res.status == "done" and [s.object_id for s in res.steps] == ["can", "box", "can"]
 
 
-def test_a_box_that_only_looks_square_can_be_checked_at_the_one_grasp_direction_the_robot_uses():
-    """Session 16 (an option, not the default): the robot grasps an object it does not know to be symmetric across the narrower side of the
-    box it is sent, so a perceived near-square box (yaw period 0) has no other direction to escape a neighbour."""
+def test_an_object_whose_yaw_does_not_matter_may_be_grasped_from_any_direction():
+    """A box with a heading is grasped across its narrower side only; one whose yaw does not matter
+    (yaw period 0: a can, or a perceived box that looks square) has other directions to escape a neighbour."""
     e = np.eye(4)
     # fingers close across the 0.07 m side (along y): a tall can 0.09 m away along y is in the way of that grasp
-    # only; turned by 45 degrees or more the hand would miss it
-    brick = obj("brick", 0.50, 0.0, latent=e[0], ext=(0.078, 0.07), period=0.0, any_grasp=False)
+    # only; turned by 45 degrees or more the hand misses it
+    brick = obj("brick", 0.50, 0.0, latent=e[0], ext=(0.078, 0.07), period=math.pi)
     can = obj("can", 0.50, 0.09, latent=e[1], ext=(0.066, 0.066), period=0.0)
-    cfg = PlannerConfig(workspace=WS, hand=HandConfig(square_any_direction=False))
+    cfg = PlannerConfig(workspace=WS)
     assert pick_blockers(0, [brick, can], cfg) == [1]
-    assert pick_blockers(0, [replace(brick, any_grasp=True), can], cfg) == []  # a known symmetric object: any direction
-    assert pick_blockers(0, [brick, can], PlannerConfig(workspace=WS)) == []  # the default: any direction (not kept)
+    assert pick_blockers(0, [replace(brick, yaw_period=0.0), can], cfg) == []
     from workcell.records import ObjectState, Pose, Symmetry
     pose = Pose(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
     can_gt = ObjectState("tomato_soup_can", "tomato_soup_can", pose, np.array([0.066, 0.066, 0.1]), 1, Symmetry.Z)
     box_gt = ObjectState("foam_brick", "foam_brick", pose, np.array([0.05, 0.075, 0.05]), 2, Symmetry.NONE)
-    assert SceneObject.from_state(can_gt, np.ones(2)).any_grasp  # the oracle knows the can's symmetry
-    assert not SceneObject.from_state(box_gt, np.ones(2)).any_grasp
+    assert SceneObject.from_state(can_gt, np.ones(2)).yaw_period == 0.0  # the oracle knows the can's symmetry
+    assert SceneObject.from_state(box_gt, np.ones(2)).yaw_period == pytest.approx(2 * math.pi)
 
 
 def test_detections_not_resting_on_the_table_are_ignored():

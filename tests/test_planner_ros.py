@@ -58,11 +58,9 @@ def test_two_object_episode_through_ros(tmp_path):
                 if result.success:
                     assert all(result.placed) and max(result.position_errors) <= 0.02
                 else:
-                    # it used to end "stuck" in about 1 run in 8, judging the last goal place occupied; two
-                    # causes were found and fixed in session 3 (world-AABB footprint radii; the arm left in the
-                    # camera's view after a pick-and-place). Until enough runs show it gone, a stuck episode
-                    # must still end cleanly with that status and real progress; success rates are measured
-                    # by `workcell bench rearrange`.
+                    # an episode may end "stuck" (e.g. a perceived box too wide to grasp, or the last goal
+                    # place judged occupied): it must then end cleanly with that status and real progress;
+                    # success rates are measured by `workcell bench rearrange`
                     assert result.status == "stuck", f"{result.status}: {result.message}"
                     warnings.warn(f"planner ended stuck: {result.message}", stacklevel=1)
                 placed_errors = [e for e, ok in zip(result.position_errors, result.placed) if ok]
@@ -84,8 +82,8 @@ def test_two_object_episode_through_ros(tmp_path):
 
 
 def test_rearrange_wait_ends_when_the_stack_stops():
-    """The client's wait for a Rearrange result ends at once when the launched processes are gone (the demo
-    used to wait its whole timeout after a node had died)."""
+    """The client's wait for a Rearrange result ends at once when the launched processes are gone, not after
+    its whole timeout."""
     import time
 
     from rearrange_planner.client import StackClient, init_ros

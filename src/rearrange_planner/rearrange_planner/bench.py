@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rearrange_planner.config import HandConfig, PlannerConfig, ToleranceConfig
+from rearrange_planner.config import PlannerConfig, ToleranceConfig
 from rearrange_planner.tasks import task_for_objects
 from workcell.errors import ConfigError, WorkcellError
 
@@ -49,12 +49,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"comma-separated perceptions: {', '.join(PERCEPTIONS)} (default oracle)")
     parser.add_argument("--first-episode", type=int, default=0, help="index of the first episode (seed block offset)")
     parser.add_argument("--max-steps", type=int, default=0, help="step budget per episode (0: 3 x objects + 2)")
-    parser.add_argument("--square-grasp", choices=("any", "robot"), default="any",
-                        help="hand check of a perceived object whose box looks square: at any of 8 directions (default) "
-                             "or only at the one the robot uses unless it is known to be symmetric (session 16, measured)")
-    parser.add_argument("--buffer-return", action="store_true",
-                        help="an object waiting in the buffer may always move once more, past the move cap "
-                             "(PlannerConfig.buffer_return; session 16/17, measured, off by default)")
     parser.add_argument("--checkpoint", default="", help="checkpoint for the learned perception (default: shipped)")
     parser.add_argument("--out", default=str(DEFAULT_OUT), help="output path without suffix (.json and .md are written)")
     parser.add_argument("--no-merge", action="store_true", help="do not keep rows of other perceptions from the old file")
@@ -172,9 +166,7 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"unknown perception {p!r}; known: {', '.join(PERCEPTIONS)}")
     if args.episodes < 1:
         raise ConfigError("--episodes must be >= 1")
-    config = PlannerConfig(tolerance=ToleranceConfig(), max_steps=args.max_steps,
-                           hand=HandConfig(square_any_direction=args.square_grasp == "any"),
-                           buffer_return=args.buffer_return)
+    config = PlannerConfig(tolerance=ToleranceConfig(), max_steps=args.max_steps)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     json_path, md_path = out.with_suffix(".json"), out.with_suffix(".md")

@@ -129,12 +129,6 @@ class HandConfig:
     grasp_depth: float = 0.035
     margin: float = 0.015
     symmetric_directions: int = 8  # grasp directions tried for objects whose yaw does not matter
-    # a perceived object whose box looks square (yaw period 0) is checked at all symmetric_directions (True,
-    # shipped) or only at the one the robot uses unless it is known to be symmetric (False; session 16: on the
-    # selection block it gave DreamUp3D +2 successful episodes of 60, geometric +3; the rule asked +3 for
-    # DreamUp3D, so it is not the default; with PlannerConfig.buffer_return, session 17: +1; docs/rearrange.md
-    # "Session 16")
-    square_any_direction: bool = True
 
 
 @dataclass(frozen=True)
@@ -146,10 +140,6 @@ class PlannerConfig:
     max_retries: failed attempts allowed per object before the planner gives up on it.
     max_moves_per_object: successful moves allowed per object (stops endless re-placing when
         perception noise keeps an object just outside the tolerance).
-    buffer_return: an object waiting in the buffer may always make one more move, past the cap (session
-        16/17: on the selection block it gave DreamUp3D +1 successful episode of 60, geometric +4; the rule
-        asked +3 for DreamUp3D, so it is off by default; with HandConfig.square_any_direction False, session
-        17: +1; docs/rearrange.md "Session 16").
     neighbour_radius_m: after a collision while picking or placing an object, the nearest other
         object whose centre is within this distance is moved to the buffer before the retry.
     """
@@ -161,7 +151,6 @@ class PlannerConfig:
     max_steps: int = 0
     max_retries: int = 2
     max_moves_per_object: int = 3
-    buffer_return: bool = False
     neighbour_radius_m: float = 0.2
 
     def __post_init__(self) -> None:

@@ -85,13 +85,10 @@ def grasp_directions(obj: SceneObject, yaw: float, hand: HandConfig) -> list[flo
     """Finger-axis angles (world) a top-down grasp of ``obj`` at heading ``yaw`` may use.
 
     The fingers close across the narrower footprint side; an object whose yaw does not matter
-    (yaw_period 0) may be grasped from any of ``hand.symmetric_directions`` directions. With
-    ``hand.square_any_direction`` False only an object known to be rotationally symmetric
-    (``obj.any_grasp``) may: a perceived one whose box only looks square gets the one direction the
-    robot will use for it (session 16: the robot refused picks and places the planner had found room
-    for at another angle; measured, not the default).
+    (yaw_period 0: rotationally symmetric, or a perceived box that looks square) may be grasped
+    from any of ``hand.symmetric_directions`` directions.
     """
-    if obj.yaw_period <= 0 and (obj.any_grasp or hand.square_any_direction):
+    if obj.yaw_period <= 0:
         n = max(hand.symmetric_directions, 1)
         return [k * math.pi / n for k in range(n)]
     return [yaw if obj.extent[0] <= obj.extent[1] else yaw + math.pi / 2]
@@ -307,10 +304,7 @@ def decide(
         return Action(ActionKind.DONE, reason="every matched object is at its goal")
 
     def movable(key: str) -> bool:
-        # with config.buffer_return an object waiting in the buffer may always go back (session 16: a placed object
-        # moved aside to make room for another used up its moves there and was left in the buffer)
-        return key not in state.given_up and (state.moves.get(key, 0) < config.max_moves_per_object
-                                               or (config.buffer_return and key in state.buffered))
+        return key not in state.given_up and state.moves.get(key, 0) < config.max_moves_per_object
 
     workable = [m for m in pending if movable(goal[m.goal].id)]
     if not workable:

@@ -46,11 +46,6 @@ class SceneObject:
     latent: (D,) appearance latent used for matching.
     yaw_period: the object looks the same after turning by this (2 pi: no symmetry, pi: a box,
         pi/2: a square box); 0 means yaw does not matter (cylinders, spheres).
-    any_grasp: the object is known to be rotationally symmetric (the oracle's ground truth), so the
-        robot may grasp it from any direction. A perceived box that only looks square (yaw_period 0
-        from ``square_ratio``) is not: the robot grasps it across the narrower side of the box it is
-        sent, as it does every object it does not know to be symmetric (sim_bridge's pick-and-place
-        decides by the object's true symmetry), so the planner checks the hand's room that way.
     """
 
     id: str
@@ -60,7 +55,6 @@ class SceneObject:
     height: float
     latent: np.ndarray
     yaw_period: float = TWO_PI
-    any_grasp: bool = False
 
     @property
     def xy(self) -> np.ndarray:
@@ -105,7 +99,6 @@ class SceneObject:
         return SceneObject(
             id=obj.name, position=np.asarray(obj.pose.position, float), yaw=yaw,
             extent=np.array([ea, eb]), height=h, latent=np.asarray(latent, np.float32).ravel(), yaw_period=period,
-            any_grasp=period == 0.0,
         )
 
 

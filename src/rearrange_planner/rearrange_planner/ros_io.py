@@ -67,9 +67,9 @@ class CameraFrames:
         node.create_subscription(CameraInfo, C.TOPIC_COLOR_INFO, self._on_info, q, callback_group=callback_group)
 
     def _on_pair(self, color: Image, depth: Image) -> None:
-        # the sync pairs under its lock; the subscriptions can run in parallel threads (a
-        # multi-threaded executor with a reentrant group): a hand-kept pairing once had both
-        # callbacks of one stamp pop the same pair (KeyError; the planner stopped, CI of stop 23)
+        # the sync pairs under its lock: the subscriptions can run in parallel threads (a
+        # multi-threaded executor with a reentrant group), and both callbacks of one stamp must
+        # not pop the same pair
         stamp = stamp_to_ns(color.header.stamp)
         with self._cond:
             if self._info is None:
