@@ -56,21 +56,18 @@ case "$1" in
     ;;
   dreamup3d)
     [[ -f data/tabletop/test/DONE ]] || $WC dataset generate tabletop --out data/tabletop --split all --workers 2
-    # stage 1: the cpu preset, 20,000 iterations (session 2)
-    $WC train dreamup3d --config cpu --data data/tabletop --out runs/repro_dreamup3d_cpu --workers 1 --resume
-    # stage 2 (session 5): fine-tune with the shape voxels jittered inside their cells, 40 min
+    # stage 1: the cpu network from scratch, 20,000 iterations, shape voxels at their centres, lr 4e-4
+    $WC train dreamup3d --config cpu --data data/tabletop --out runs/repro_dreamup3d_cpu --workers 1 --resume \
+      --set train.voxel_jitter=false --lr 4e-4
+    # stage 2: the cpu preset as it ships (shape voxels jittered inside their cells, lr 2e-4), fine-tuned from
+    # stage 1 for 40 min; its config, inference options included, is the shipped one
     mkdir -p runs/repro_dreamup3d_jit
     ln -sf ../repro_dreamup3d_cpu/cache_train_cpu_512_all.npz runs/repro_dreamup3d_jit/
     $WC train dreamup3d --config cpu --data data/tabletop --out runs/repro_dreamup3d_jit --workers 1 \
-      --init runs/repro_dreamup3d_cpu/last.pt --set train.voxel_jitter=true --lr 2e-4 --threads 1 --max-minutes 40
+      --init runs/repro_dreamup3d_cpu/last.pt --threads 1 --max-minutes 40
     # the shipped checkpoint is stage 2's last one
     $PY -m dreamup3d_perception.card --run runs/repro_dreamup3d_jit --which last --out models/dreamup3d_cpu_repro \
       --data data/tabletop --command "scripts/reproduce_models.sh dreamup3d"
-    # the inference options chosen on val (benchmarks/dreamup3d_val_sweep.py --settings session5) and, for the box
-    # rotation, on rearrangement episodes 20-39 (session 15, docs/dreamup3d.md); weights unchanged
-    $PY -m dreamup3d_perception.checkpoint models/dreamup3d_cpu_repro --set voxels_infer=12 --set occupancy_threshold=0.8 \
-      --set completion_max_dist_m=0.05 --set completion_seeds=2 --set recon_occupancy_threshold=0.5 \
-      --set box_rotation_from='"observed"'
     $WC evaluate data/tabletop --pred dreamup3d --option checkpoint=models/dreamup3d_cpu_repro/model.pt --option reconstruct=true \
       --split test -o reports/repro_dreamup3d_tabletop_test
     ;;

@@ -278,21 +278,25 @@ def test_inference_options_of_a_checkpoint_can_be_changed_and_others_are_refused
 
 
 def test_fine_tune_from_a_checkpoint_with_jittered_shape_voxels(dataset, cfg, tmp_path):
-    """`workcell train dreamup3d --init CKPT --set train.voxel_jitter=true`: starts from the checkpoint's
-    weights, draws the shape voxels inside their cells (so the shape logits differ from the centres'),
-    and refuses malformed or unknown --set items."""
+    """`workcell train dreamup3d --init CKPT`: a checkpoint trained with the shape voxels at their centres
+    (``--set train.voxel_jitter=false``) is fine-tuned from its weights with the preset's jittered voxels (drawn
+    inside their cells, so the shape logits differ from the centres'); malformed or unknown --set items are refused."""
     import argparse
+    from dataclasses import replace
 
     from dreamup3d_perception import train
     from workcell.errors import ConfigError
 
     torch.manual_seed(0)
-    save_checkpoint(tmp_path / "init" / "model.pt", DreamUp3D(cfg))
+    assert cfg.train.voxel_jitter is True  # the preset's (shipped) training
+    centred = replace(cfg, train=replace(cfg.train, voxel_jitter=False))
+    save_checkpoint(tmp_path / "init" / "model.pt", DreamUp3D(centred))
     p = argparse.ArgumentParser()
     train.add_arguments(p)
     args = p.parse_args(["--config", "test", "--data", str(dataset), "--out", str(tmp_path / "ft"), "--init",
-                         str(tmp_path / "init"), "--set", "train.voxel_jitter=true", "--max-iters", "3", "--workers", "1"])
+                         str(tmp_path / "init"), "--max-iters", "3", "--workers", "1"])
     assert train.run(args) == 0
+    assert load_model(tmp_path / "init").cfg.train.voxel_jitter is False
     tuned = load_model(tmp_path / "ft" / "last.pt")
     assert tuned.cfg.train.voxel_jitter is True and tuned.cfg.train.max_iters == 3
     # the jitter: one point inside each voxel, never outside its cell
@@ -310,5 +314,6 @@ def test_fine_tune_from_a_checkpoint_with_jittered_shape_voxels(dataset, cfg, tm
         with pytest.raises(ConfigError):
             train.apply_overrides(c, bad)
     c = get_preset("test")
-    train.apply_overrides(c, ["train.lr=2e-4", "object.voxels_infer=12", "backbone.channels=8,16"])
-    assert c.train.lr == 2e-4 and c.object.voxels_infer == 12 and c.backbone.channels == (8, 16)
+    train.apply_overrides(c, ["train.lr=4e-4", "train.voxel_jitter=false", "object.voxels_infer=12", "backbone.channels=8,16"])
+    assert c.train.lr == 4e-4 and c.train.voxel_jitter is False and c.object.voxels_infer == 12
+    assert c.backbone.channels == (8, 16)

@@ -1,9 +1,12 @@
 """Configuration of the DreamUp3D / ObPose model, its preprocessing and its training.
 
 One documented dataclass per component and the named presets in ONE dict (``PRESETS``):
-- ``cpu``: what ships (models/dreamup3d_cpu), designed for about 1-2 hours of training on 2 CPU cores;
-- ``gpu``: the larger, thesis-like configuration (not trained in this project: no accelerator was lent);
-- ``test``: a shrunk config for the unit tests (a few seconds per step on CPU).
+- ``cpu``: what ships, equal to models/dreamup3d_cpu/config.json (the dataclass defaults): a network
+  sized for about 2 hours of training on one CPU core, and the shipped inference options. Its
+  ``train`` section is the final fine-tuning stage (shape voxels jittered, lr 2e-4);
+  scripts/reproduce_models.sh gives the first stage's overrides;
+- ``gpu``: the larger, thesis-like network (not trained in this project), otherwise as ``cpu``;
+- ``test``: a shrunk network for the unit tests (a few seconds per step on CPU), otherwise as ``cpu``.
 """
 
 from __future__ import annotations
@@ -54,7 +57,6 @@ class SegmentationConfig:
     n_slots: int = 5  # object slots (besides background m_0 and the redundant scope m_K)
     embed_dim: int = 5  # learned colour-embedding channels (semi-convolution, gate initialised at 0)
     position_scale_m: float = 0.25  # position term of the embedding: (p + offset) / scale
-    kernel: str = "gaussian"  # alpha = exp(-||c - c_seed||^2 / sigma)
     min_points: int = 20  # slots with fewer (argmax) points are not objects
     scope_eps: float = 1e-6
 
@@ -73,17 +75,17 @@ class ObjectConfig:
     dec_hidden: int = 48  # GRAF MLP width
     box_size_m: float = 0.28  # b of eq. 6.1: side of the cube in which an object GRAF lives
     voxels: int = 8  # S: shape voxels per side (S^3 in the object cube) in training
-    voxels_infer: int = 8  # ... and at inference (finer only for a checkpoint trained with train.voxel_jitter: the shipped one infers with 12)
-    completion_max_dist_m: float = 0.04  # completion voxels farther than this from the observed points are dropped (0 = keep all); the shipped cpu checkpoint infers with 0.05 (chosen on val, docs/dreamup3d.md)
-    occupancy_threshold: float = 0.5  # phi_T of eq. 6.3 for the shape completion (shape-GRAF voxels that join the box search)
-    recon_occupancy_threshold: float = 0.5  # phi_T of the reconstruction (object-GRAF occupancy, `reconstruct`); separate since session 5
+    voxels_infer: int = 12  # ... and at inference: finer than in training needs a shape-GRAF trained between the voxel centres (train.voxel_jitter)
+    completion_max_dist_m: float = 0.05  # completion voxels farther than this from the observed points are dropped (0 = keep all)
+    occupancy_threshold: float = 0.8  # phi_T of eq. 6.3 for the shape completion (shape-GRAF voxels that join the box search)
+    recon_occupancy_threshold: float = 0.5  # phi_T of the reconstruction (object-GRAF occupancy, `reconstruct`), independent of the completion's
     completion_seeds: int = 2  # inference only: shape completions from this many seeds per slot (the IC-SBP seed, the member nearest the slot centroid, then farthest members), occupied voxels united
     box_on_table: bool = True  # add the box cloud's projection onto the table plane (objects rest on it; the geometric baseline's extend_to_table)
     bg_thickness_m: float = 0.008  # the background GRAF is a slab of this half-thickness around the plane
     so3_level_train: int = 1  # HEALPix SO(3) grid level in training (576 rotations)
     so3_level_infer: int = 2  # ... and at inference (4,608 rotations), then a local refinement
     box_beta: float = 0.01  # tolerance of the minimum-volume rule
-    box_rotation_from: str = "all"  # inference: "all" (observed + completion points) or "observed" (completion only sets extents)
+    box_rotation_from: str = "observed"  # inference: "observed" (rotation from the observed points, the completion sets extents) or "all" (observed + completion points)
     box_refine_steps: int = 4  # local refinement rounds around the chosen grid rotation (0 = off)
     shape_completion: bool = True  # False = the ObPose baseline (box from observed points only)
     drop_observed: float = 0.0  # at inference, drop this fraction of observed points before the box search (Table 6.3)
@@ -109,7 +111,7 @@ class TrainConfig:
     """Optimisation schedule and sampling of the training queries."""
 
     batch_size: int = 4
-    lr: float = 4e-4
+    lr: float = 2e-4
     max_iters: int = 20000
     n_surface: int = 512  # surface queries per sample, drawn from ALL views of the scene
     n_empty: int = 256  # empty-space queries along camera rays, all views
@@ -121,7 +123,7 @@ class TrainConfig:
     ckpt_every_s: float = 180.0
     val_scenes: int = 20
     grad_clip: float = 5.0
-    voxel_jitter: bool = False  # draw the shape voxels uniformly inside their cells each step (not at the centres), so a finer voxels_infer grid can be used
+    voxel_jitter: bool = True  # draw the shape voxels uniformly inside their cells each step (not at the centres), so a finer voxels_infer grid can be used
 
 
 @dataclass
@@ -167,11 +169,13 @@ ARCH_EXEMPT = {("object", "shape_completion"), ("object", "drop_observed"), ("ob
 
 
 def _cpu() -> DreamUp3DConfig:
+    # the dataclass defaults: models/dreamup3d_cpu/config.json (tests/test_shipped_presets.py)
     return DreamUp3DConfig(preset="cpu")
 
 
 def _gpu() -> DreamUp3DConfig:
-    # Thesis-like sizes (ObPose release: 16k points, 16-32-64-64 KPConv, z 32+32; 8-layer NeRF 128 wide).
+    # thesis-like sizes (ObPose release: 16k points, 16-32-64-64 KPConv, z 32+32; 8-layer NeRF 128 wide);
+    # every field not named here is the cpu preset's
     return DreamUp3DConfig(
         preset="gpu",
         preprocess=PreprocessConfig(n_points=4096, n_bg_points=1024, pixel_stride=1),
@@ -185,6 +189,7 @@ def _gpu() -> DreamUp3DConfig:
 
 
 def _test() -> DreamUp3DConfig:
+    # a shrunk network that trains in seconds; every field not named here is the cpu preset's
     return DreamUp3DConfig(
         preset="test",
         preprocess=PreprocessConfig(n_points=256, n_bg_points=64, fg_min_points=10),

@@ -45,7 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="start from the weights of this checkpoint (fine-tuning; its config must match the preset's network)")
     p.add_argument("--lr", type=float, default=None, help="override the preset's learning rate")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a config field (repeatable), e.g. --set train.voxel_jitter=true --set object.voxels_infer=16")
+                   help="override a config field (repeatable), e.g. --set train.voxel_jitter=false --set object.voxels_infer=8")
 
 
 def apply_overrides(cfg: DreamUp3DConfig, items: list[str]) -> None:
