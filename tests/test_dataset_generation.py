@@ -7,12 +7,10 @@ import json
 import numpy as np
 import pytest
 
+from sim_bridge.datasets.generate import GenerateRequest, generate
 from workcell.datasets import KEYS, SEED_BASES, load_split, read_meta
-from workcell.datasets.generate import GenerateRequest, generate
 from workcell.datasets.loader import frame_from_sample, objects_from_sample
 from workcell.errors import DatasetError
-
-pytest.importorskip("sim_bridge.core")
 
 SMALL = {"resolution": 48, "n_points": 64}
 
@@ -153,3 +151,15 @@ def test_info_and_bench_read_the_recorded_timings(tabletop, tmp_path, capsys):
     assert r["projected_2000_s"] == pytest.approx(2000 * r["s_per_scene_wall"], rel=0.01)
     assert (tmp_path / "dataset_generation.md").read_text().startswith("# Dataset generation time")
     assert main(["dataset", "info", str(tmp_path)]) == 1  # not a dataset: one-line error, exit 1
+
+
+def test_the_workcell_command_generates_through_the_simulator_package(tmp_path, capsys):
+    from workcell.cli.main import COMMANDS, main
+
+    assert COMMANDS["dataset"][0]["generate"][0] == "sim_bridge.datasets.cli_generate"
+    args = ["dataset", "generate", "tabletop", "--out", str(tmp_path), "--split", "val", "--scenes", "1",
+            "--workers", "1", "--resolution", "32", "--set", "n_points=16", "--no-progress"]
+    assert main(args) == 0
+    assert "val: 1 files, complete=True" in capsys.readouterr().out
+    s = load_split(tmp_path, "val", require_done=True)[0]
+    assert s["rgb"].shape[1:] == (32, 32, 3) and s["gt_points"].shape[1] == 16

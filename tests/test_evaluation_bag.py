@@ -93,3 +93,17 @@ def test_bag_without_perception_topics_is_refused(tmp_path, capsys):
         bag.add_topic(TopicInfo(C.TOPIC_GT_INSTANCE_MASK, "sensor_msgs/msg/Image"))
     assert main(["evaluate", str(tmp_path / "empty"), "--pred", "/perception", "-o", str(tmp_path / "r")]) == 1
     assert "no /perception/instance_mask" in capsys.readouterr().err
+
+
+def test_ground_truth_symmetries_come_from_the_installed_catalogues() -> None:
+    """Bag evaluation asks the object catalogues registered as entry points (the simulator's), by class id."""
+    import importlib.metadata
+
+    from workcell.evaluation.bag_eval import SYMMETRY_ENTRY_POINTS, _symmetry
+    from workcell.records import Symmetry
+
+    registered = {ep.value for ep in importlib.metadata.entry_points(group=SYMMETRY_ENTRY_POINTS)}
+    assert registered == {"sim_bridge.core.catalogue:symmetry_of"}
+    assert _symmetry("master_chef_can") is Symmetry.Z  # a cylinder: its yaw is not scored
+    assert _symmetry("cracker_box") is Symmetry.NONE
+    assert _symmetry("no_such_object") is Symmetry.NONE  # unknown to every catalogue: scored without symmetry

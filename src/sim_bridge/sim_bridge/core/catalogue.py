@@ -362,3 +362,10 @@ def lookup(name: str) -> ObjectSpec:
             return objs[name]
     known = ", ".join(sorted(n for objs in OBJECT_SETS.values() for n in objs))
     raise SimError(f"unknown object {name!r}; known objects: {known}")
+
+
+def symmetry_of(name: str) -> Symmetry:
+    """The rotational symmetry of a catalogue or held-out object (SimError if unknown). Registered as the
+    simulator's entry point of group ``workcell.object_symmetry``: bag evaluation scores the pose of the
+    simulator's ground-truth objects with it, without importing the simulator by name."""
+    return Symmetry(lookup(name).symmetry)

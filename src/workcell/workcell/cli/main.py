@@ -4,6 +4,11 @@ Subcommands live in their own modules and are imported only when used, so
 ``workcell --help`` is fast and a broken optional component never breaks the others.
 A subcommand module provides ``add_arguments(parser)`` and ``run(args) -> int``.
 A group (``train``, ``bench``, ``bag``, ``dataset``) maps names to such modules.
+
+``COMMANDS`` is a registry of module names: the shared library never imports the component
+packages (sim_bridge, dreamup3d_perception, apex_tracker, rearrange_planner); their commands
+(``dataset generate`` in sim_bridge, ``train``, ``demo``, their benchmarks) are found here by name
+and imported when run.
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ COMMANDS: dict[str, tuple[object, str]] = {
     "replay": ("workcell.bags.cli_replay", "run a perception pipeline over a bag offline and write a new bag"),
     "dataset": (
         {
-            "generate": ("workcell.datasets.cli_generate", "generate a simulated dataset (pushing, tabletop, video3d)"),
+            "generate": ("sim_bridge.datasets.cli_generate", "generate a simulated dataset (pushing, tabletop, video3d)"),
             "info": ("workcell.datasets.cli_info", "summarise a generated dataset"),
         },
         "generate and inspect training/evaluation datasets",
@@ -52,7 +57,7 @@ COMMANDS: dict[str, tuple[object, str]] = {
         {
             "sim": ("sim_bridge.bench", "simulator render rate and pick-and-place success"),
             "record": ("workcell.bags.bench", "recorder throughput at 640x480 RGB-D 30 Hz"),
-            "dataset": ("workcell.datasets.bench", "dataset generation time"),
+            "dataset": ("sim_bridge.datasets.bench", "dataset generation time"),
             "dreamup3d": ("dreamup3d_perception.bench", "DreamUp3D latency"),
             "apex": ("apex_tracker.bench", "APEX frame rate"),
             "rearrange": ("rearrange_planner.bench", "rearrangement task benchmark (thesis Table 4.4)"),

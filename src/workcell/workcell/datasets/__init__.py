@@ -1,4 +1,6 @@
-"""Simulated datasets: generation (``workcell dataset generate``) and torch-free loaders.
+"""Simulated datasets: the on-disk format and torch-free loaders (no simulator needed to read them).
+
+Generation (``workcell dataset generate``) lives with the simulator, in ``sim_bridge.datasets``.
 
     from workcell.datasets import load_split, frame_from_sample, objects_from_sample
     ds = load_split("data/tabletop", "test")

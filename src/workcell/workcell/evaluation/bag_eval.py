@@ -4,8 +4,8 @@ Pairs messages by ``header.stamp`` (every output copies the stamp of the input f
 stamps its ground truth with the frame's stamp):
 
 - ground truth: ``/sim/ground_truth/instance_mask`` (16UC1) and ``/sim/ground_truth/objects``
-  (Detection3DArray, id = object name, class_id = catalogue name; symmetry from the sim catalogue
-  when it is importable, else none);
+  (Detection3DArray, id = object name, class_id = catalogue name; the symmetry of each class from the
+  installed object catalogues, entry points of group ``workcell.object_symmetry`` (the simulator's), else none);
 - prediction: ``<ns>/instance_mask`` and, for ``/perception``, ``/perception/objects``.
 
 Per paired frame: segmentation scores; pose accuracy where both object arrays are in ``world``;
@@ -15,6 +15,9 @@ mask value = detection id, stable over frames).
 
 from __future__ import annotations
 
+import functools
+import importlib.metadata
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -27,14 +30,29 @@ from workcell.evaluation.dataset_eval import EvalResult
 from workcell.metrics import Box3D, MOTEvaluator, match_boxes, mean_scores, pose_accuracy, segmentation_scores
 from workcell.records import Symmetry
 
+SYMMETRY_ENTRY_POINTS = "workcell.object_symmetry"
+
+
+@functools.cache
+def _symmetry_providers() -> tuple[Callable[[str], Symmetry], ...]:
+    """The installed object catalogues: entry points of group ``workcell.object_symmetry``, each a function
+    class_id -> Symmetry that raises for an object it does not know (the simulator registers its catalogue)."""
+    out = []
+    for ep in importlib.metadata.entry_points(group=SYMMETRY_ENTRY_POINTS):
+        try:
+            out.append(ep.load())
+        except Exception:  # noqa: BLE001 - a catalogue that does not load gives no symmetries
+            continue
+    return tuple(out)
+
 
 def _symmetry(class_id: str) -> Symmetry:
-    try:
-        from sim_bridge.core.catalogue import lookup
-
-        return Symmetry(lookup(class_id).symmetry)
-    except Exception:  # noqa: BLE001 - no sim, or an object it does not know: no symmetry
-        return Symmetry.NONE
+    for provider in _symmetry_providers():
+        try:
+            return Symmetry(provider(class_id))
+        except Exception:  # noqa: BLE001 - an object this catalogue does not know: ask the next one
+            continue
+    return Symmetry.NONE  # no catalogue knows it: scored without symmetry
 
 
 def _stamp(msg) -> int:

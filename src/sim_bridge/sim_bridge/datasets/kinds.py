@@ -273,12 +273,9 @@ class KindSpec:
         return {}
 
     def catalogue(self, object_set: str) -> list[str]:
-        try:
-            from sim_bridge.core.catalogue import object_set as _set
+        from sim_bridge.core.catalogue import object_set as _set
 
-            return sorted(_set(object_set))
-        except ImportError:
-            return []
+        return sorted(_set(object_set))
 
 
 KINDS: dict[str, KindSpec] = {

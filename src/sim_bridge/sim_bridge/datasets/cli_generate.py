@@ -12,8 +12,8 @@ import argparse
 import json
 from pathlib import Path
 
-from workcell.datasets.generate import GenerateRequest, generate
-from workcell.datasets.kinds import KINDS
+from sim_bridge.datasets.generate import GenerateRequest, generate
+from sim_bridge.datasets.kinds import KINDS
 
 DEFAULT_COUNTS = {"train": 2000, "val": 200, "test": 200}  # the thesis's P2D split sizes
 

@@ -18,6 +18,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from sim_bridge.datasets.kinds import KINDS, kind_config
 from workcell.datasets.format import (
     DONE_MARKER,
     FORMAT_VERSION,
@@ -29,7 +30,6 @@ from workcell.datasets.format import (
     write_json_atomic,
     write_npz_atomic,
 )
-from workcell.datasets.kinds import KINDS, kind_config
 from workcell.errors import DatasetError
 
 
@@ -37,7 +37,7 @@ from workcell.errors import DatasetError
 class GenerateRequest:
     """One generation job.
 
-    kind: a name of workcell.datasets.kinds.KINDS.
+    kind: a name of sim_bridge.datasets.kinds.KINDS.
     out: dataset directory. split: train | val | test (seed ranges in format.SEED_BASES).
     n_scenes: scenes (videos) in this split. seed_offset: first seed = split base + offset.
     workers: processes, each with its own Workcell. heldout: use the sim's held-out objects and
@@ -87,14 +87,17 @@ def _work(job: tuple[int, str, str]) -> tuple[int, float, int, float]:
 
 # --- driver ----------------------------------------------------------------------------------
 def _code_version() -> dict[str, Any]:
-    """Git commit of the checkout and whether the simulator's sources differ from it (provenance)."""
+    """Git commit of the checkout and whether the simulator's sources differ from it (provenance; empty
+    when the simulator is not run from a git checkout, e.g. installed with colcon)."""
     import subprocess
 
-    here = Path(__file__).resolve().parents[4]
+    sim = Path(__file__).resolve().parents[1]  # the sim_bridge Python package
     try:
-        head = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        head = subprocess.run(["git", "-C", str(sim), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        if head.returncode != 0:
+            return {}
         dirty = subprocess.run(
-            ["git", "-C", str(here), "status", "--porcelain", "--", "src/sim_bridge"],
+            ["git", "-C", str(sim), "status", "--porcelain", "--", "."],
             capture_output=True,
             text=True,
             timeout=10,

@@ -76,7 +76,7 @@ def _from_meta(root: Path, split: str) -> dict[str, Any]:
 
 
 def _measure(kind: str, n: int, workers: int) -> dict[str, Any]:
-    from workcell.datasets.generate import GenerateRequest, generate
+    from sim_bridge.datasets.generate import GenerateRequest, generate
 
     with tempfile.TemporaryDirectory(prefix=f"bench_{kind}_") as d:
         t0 = time.perf_counter()
