@@ -5,6 +5,7 @@
 #   3. interface packages under ros_ws/src built with CMake into .venv (re-run when they change)
 #   4. our ament_python packages under src/ installed into .venv (editable, re-run when
 #      their packaging files change)
+#   5. their share/<package> files (launch, config, models) linked into .venv/share, as colcon installs them
 # Each step writes a stamp under .venv/.stamps holding a hash of its inputs; when the hash
 # is unchanged the step is skipped, so a second run takes about a second.
 set -euo pipefail
@@ -76,20 +77,50 @@ for d in src/*/; do
     log "installing $pkg into .venv (editable)"
     "$VENV/bin/python" -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e "$d" 2>&1 \
       | grep -v -E "^WARNING: Location .* is ignored" || true
-    "$VENV/bin/python" - "$pkg" "$d" <<'PY'
-# Editable installs do not place data_files: install the ament index marker and
-# package.xml ourselves, exactly where a colcon install would put them.
-import os, shutil, sys
-pkg, d = sys.argv[1], sys.argv[2]
-prefix = sys.prefix
-idx = os.path.join(prefix, "share", "ament_index", "resource_index", "packages")
-os.makedirs(idx, exist_ok=True)
-open(os.path.join(idx, pkg), "w").close()
-share = os.path.join(prefix, "share", pkg)
-os.makedirs(share, exist_ok=True)
-shutil.copy(os.path.join(d, "package.xml"), share)
-PY
     stamp_set "pkg_$pkg" "$h"
   fi
 done
+
+# 5. share/<package> of each package, as colcon would install it from setup.py's data_files (the ament index
+#    marker, package.xml, launch and parameter files, shipped models): editable installs do not place
+#    data_files, so they are linked here, into .venv/share, and the code finds them through the ament index
+#    exactly as in a colcon install. Links whose entry left data_files are removed. Runs every time (< 1 s).
+"$VENV/bin/python" - "$ROOT" src/*/ <<'PY'
+import os, runpy, sys
+from pathlib import Path
+
+import setuptools
+
+root, prefix = Path(sys.argv[1]), Path(sys.prefix)
+for d in (Path(a).resolve() for a in sys.argv[2:]):
+    if not (d / "setup.py").is_file():
+        continue
+    kwargs = {}
+    setuptools.setup = lambda **kw: kwargs.update(kw)  # read setup()'s arguments without building anything
+    cwd = os.getcwd()
+    os.chdir(d)
+    try:
+        runpy.run_path("setup.py", run_name="__main__")
+    finally:
+        os.chdir(cwd)
+    pkg = kwargs["name"]
+    wanted = {}
+    for dest, files in kwargs.get("data_files", []):
+        for f in files:
+            target = (d / f).resolve()
+            if not target.is_file():
+                sys.exit(f"[setup] {pkg}: data file {f} does not exist")
+            wanted[prefix / dest / target.name] = target
+    share = prefix / "share" / pkg
+    for link in list(share.rglob("*")) if share.is_dir() else []:
+        if link.is_symlink() and link not in wanted and Path(os.readlink(link)).is_relative_to(root):
+            link.unlink()
+    for link, target in wanted.items():
+        link.parent.mkdir(parents=True, exist_ok=True)
+        if link.is_symlink() and Path(os.readlink(link)) == target:
+            continue
+        if link.is_symlink() or link.exists():
+            link.unlink()
+        link.symlink_to(target)
+PY
 log "ready: .venv (ROS 2 Jazzy from wheels, interfaces, workcell packages)"

@@ -89,3 +89,51 @@ def test_parameter_files_are_ros2_parameter_files(path: Path) -> None:
 
     for node, body in data.items():
         check(node, body)
+
+
+def _installed_by() -> dict[Path, list[tuple[str, str]]]:
+    """{source file: [(package, share-relative path), ...]} from every package's setup.py data_files."""
+    import os
+    import runpy
+
+    import setuptools
+
+    out: dict[Path, list[tuple[str, str]]] = {}
+    real_setup = setuptools.setup
+    try:
+        for setup_py in sorted((REPO / "src").glob("*/setup.py")):
+            kwargs: dict = {}
+            setuptools.setup = lambda **kw: kwargs.update(kw)  # noqa: B023 - read the arguments only
+            cwd = os.getcwd()
+            os.chdir(setup_py.parent)
+            try:
+                runpy.run_path(str(setup_py), run_name="__main__")
+            finally:
+                os.chdir(cwd)
+            pkg = kwargs["name"]
+            for dest, files in kwargs.get("data_files", []):
+                if not dest.startswith(f"share/{pkg}"):
+                    continue
+                for f in files:
+                    rel = str(Path(dest).relative_to(f"share/{pkg}") / Path(f).name)
+                    out.setdefault((setup_py.parent / f).resolve(), []).append((pkg, rel))
+    finally:
+        setuptools.setup = real_setup
+    return out
+
+
+def test_every_launch_and_parameter_file_is_installed_by_one_package() -> None:
+    """Each file of ros_ws/launch and ros_ws/config goes to share/<package>/launch or /config of exactly one
+    package (setup.py data_files), and the ament index finds it there: in the venv, through the links
+    scripts/setup.sh makes, which lead back to the file in the checkout."""
+    from workcell.paths import package_file
+
+    installed = _installed_by()
+    for path in LAUNCH_FILES + XML_LAUNCH_FILES + CONFIG_FILES:
+        where = installed.get(path.resolve(), [])
+        assert len(where) == 1, f"{path.name} is installed by {where or 'no package'}"
+        pkg, rel = where[0]
+        assert rel == f"{path.parent.name}/{path.name}"
+        assert package_file(pkg, *Path(rel).parts).resolve() == path.resolve(), "run scripts/setup.sh"
+    for model in ("dreamup3d_cpu", "apex_cpu"):
+        assert any(p == (REPO / "models" / model / "model.pt").resolve() for p in installed), model

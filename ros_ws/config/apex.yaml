@@ -2,7 +2,7 @@
 # one's description). Standard ROS 2 parameter file.
 /**/apex_tracker:
   ros__parameters:
-    checkpoint: ""                                   # empty = the shipped models/apex_cpu/model.pt
+    checkpoint: ""                                   # empty = the shipped model (share/apex_tracker/models/apex_cpu)
     color_topic: /camera/camera/color/image_raw
     camera_info_topic: /camera/camera/color/camera_info
     namespace: /apex

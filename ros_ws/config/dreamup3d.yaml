@@ -2,7 +2,7 @@
 # gives each one's description). Standard ROS 2 parameter file.
 /**/dreamup3d_perception:
   ros__parameters:
-    checkpoint: ""                     # empty = the shipped models/dreamup3d_cpu/model.pt
+    checkpoint: ""                     # empty = the shipped model (share/dreamup3d_perception/models/dreamup3d_cpu)
     mode: dreamup3d                    # dreamup3d (shape completion before the box search) | obpose
     n_points: 0                        # points fed to the network; 0 = the checkpoint's N
     k_slots: 0                         # IC-SBP object slots; 0 = the checkpoint's K

@@ -2,7 +2,7 @@
 # perception in-process), optionally the DreamUp3D perception node and a recorder.
 # `workcell demo` starts this file and drives it (reset scene, set goal, shuffle, rearrange).
 #   workcell launch ros_ws/launch/demo.launch.yaml perception:=geometric record:=true output:=bags/demo
-#   ros2 launch ros_ws/launch/demo.launch.yaml          (on a ROS 2 Jazzy machine)
+#   ros2 launch rearrange_planner demo.launch.yaml        (installed with colcon, on a ROS 2 Jazzy machine)
 launch:
 - arg:
     name: perception
@@ -37,7 +37,7 @@ launch:
     default: "5.0"
     description: "camera frame rate (simulated time)"
 - include:
-    file: $(dirname)/sim.launch.yaml
+    file: $(find-pkg-share sim_bridge)/launch/sim.launch.yaml
     arg:
     - name: scene_seed
       value: $(var scene_seed)
@@ -57,10 +57,10 @@ launch:
     - name: checkpoint
       value: "$(var checkpoint)"
 - include:
-    file: $(dirname)/perception.launch.yaml
+    file: $(find-pkg-share dreamup3d_perception)/launch/perception.launch.yaml
     if: $(var perception_node)
 - include:
-    file: $(dirname)/record.launch.yaml
+    file: $(find-pkg-share workcell)/launch/record.launch.yaml
     if: $(var record)
     arg:
     - name: output

@@ -1,12 +1,13 @@
 # DreamUp3D perception: RGB-D frames in, object masks, minimum-volume boxes in `world`, latents out.
 #   workcell launch ros_ws/launch/perception.launch.yaml mode:=obpose
-#   ros2 launch ros_ws/launch/perception.launch.yaml          (on a ROS 2 Jazzy machine)
-# Parameters come from $(dirname)/../config/dreamup3d.yaml; the args below override them.
+#   ros2 launch dreamup3d_perception perception.launch.yaml        (installed with colcon, on a ROS 2 Jazzy machine)
+# Parameters come from $(dirname)/../config/dreamup3d.yaml
+# (ros_ws/config in the checkout, share/dreamup3d_perception/config when installed); the args below override them.
 launch:
 - arg:
     name: checkpoint
     default: ""
-    description: "DreamUp3D checkpoint (model.pt or its directory); empty = the shipped models/dreamup3d_cpu"
+    description: "DreamUp3D checkpoint (model.pt or its directory); empty = the shipped model (share/dreamup3d_perception/models/dreamup3d_cpu)"
 - arg:
     name: mode
     default: "dreamup3d"

@@ -1,8 +1,9 @@
 # Two probe nodes in two processes: a talker publishing a 640x480 rgb8 test pattern and a
 # vision_msgs/Detection3DArray, and a listener checking that both arrive intact.
 #   workcell launch ros_ws/launch/probe.launch.yaml result_path:=/tmp/probe.json
-#   ros2 launch ros_ws/launch/probe.launch.yaml          (on a ROS 2 Jazzy machine)
-# Parameter files are found relative to this file: $(dirname)/../config/.
+#   ros2 launch workcell probe.launch.yaml        (installed with colcon, on a ROS 2 Jazzy machine)
+# Parameter files are found relative to this file: $(dirname)/../config/ (ros_ws/config in the
+# checkout, share/workcell/config when installed).
 launch:
 - arg:
     name: result_path

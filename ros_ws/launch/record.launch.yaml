@@ -1,7 +1,7 @@
 # The bag recorder: records topics to a rosbag2 directory (MCAP storage + metadata.yaml).
 #   workcell launch ros_ws/launch/record.launch.yaml output:=bags/run1 all:=true exclude:='^/rosout$'
 #   workcell launch ros_ws/launch/record.launch.yaml topics:="/camera/camera/color/image_raw /tf_static" zstd:=true
-#   ros2 launch ros_ws/launch/record.launch.yaml ...    (on a ROS 2 Jazzy machine with this package built)
+#   ros2 launch workcell record.launch.yaml ...  (installed with colcon, on a ROS 2 Jazzy machine)
 # Stop it with Ctrl-C (SIGINT) or SIGTERM: the bag is closed cleanly. After a crash, rebuild the
 # bag with `workcell bag recover DIR` (at most the last flush_interval seconds are lost).
 launch:

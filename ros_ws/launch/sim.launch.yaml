@@ -1,7 +1,8 @@
 # The simulated workcell: the sim_bridge node (pybullet Franka Panda + RealSense-like camera).
 #   workcell launch ros_ws/launch/sim.launch.yaml scene_seed:=3 resolution:=424x240
-#   ros2 launch ros_ws/launch/sim.launch.yaml          (on a ROS 2 Jazzy machine)
-# Parameters come from $(dirname)/../config/sim_bridge.yaml; the args below override them.
+#   ros2 launch sim_bridge sim.launch.yaml        (installed with colcon, on a ROS 2 Jazzy machine)
+# Parameters come from $(dirname)/../config/sim_bridge.yaml
+# (ros_ws/config in the checkout, share/sim_bridge/config when installed); the args below override them.
 launch:
 - arg:
     name: scene_seed

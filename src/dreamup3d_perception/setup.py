@@ -1,6 +1,10 @@
 from setuptools import find_packages, setup
 
 package_name = "dreamup3d_perception"
+# the launch and parameter files live in ros_ws/ and the shipped checkpoint in models/ at the repository root;
+# they are installed into share/<package>, where the code finds them through the ament index
+REPO = "../.."  # relative to this directory (colcon and pip run setup.py from here)
+SHIPPED_MODEL = ("model.pt", "config.json", "MODEL_CARD.md")
 
 setup(
     name=package_name,
@@ -9,13 +13,19 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/launch", [f"{REPO}/ros_ws/launch/perception.launch.yaml"]),
+        ("share/" + package_name + "/config", [f"{REPO}/ros_ws/config/dreamup3d.yaml"]),
+        (
+            "share/" + package_name + "/models/dreamup3d_cpu",
+            [f"{REPO}/models/dreamup3d_cpu/{f}" for f in SHIPPED_MODEL],
+        ),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="workcell maintainers",
     maintainer_email="workcell@example.org",
     description="DreamUp3D: unsupervised object-centric 3D scene model (segmentation, 6D pose, latents, shape) served as a ROS 2 node.",
-    license="Apache License 2.0",
+    license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "dreamup3d_perception = dreamup3d_perception.node:main",

@@ -1,6 +1,9 @@
 from setuptools import find_packages, setup
 
 package_name = "workcell"
+# the launch and parameter files live in ros_ws/ at the repository root; they are installed into
+# share/<package>, where the code finds them through the ament index
+REPO = "../.."  # relative to this directory (colcon and pip run setup.py from here)
 
 setup(
     name=package_name,
@@ -10,13 +13,18 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        (
+            "share/" + package_name + "/launch",
+            [f"{REPO}/ros_ws/launch/{f}" for f in ("probe.launch.yaml", "record.launch.yaml", "workcell.launch.yaml")],
+        ),
+        ("share/" + package_name + "/config", [f"{REPO}/ros_ws/config/probe.yaml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="workcell maintainers",
     maintainer_email="workcell@example.org",
     description="Shared library of the workcell stack: constants of the ROS contract, typed records, message conversions, metrics, datasets, bags, launch and the workcell command.",
-    license="Apache License 2.0",
+    license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "workcell = workcell.cli.main:main",

@@ -6,7 +6,7 @@
   <description>Interfaces of the workcell perception stack that no standard type covers:
     object latents, the PickPlace action and the ResetScene service.</description>
   <maintainer email="workcell@example.org">workcell maintainers</maintainer>
-  <license>Apache License 2.0</license>
+  <license>Apache-2.0</license>
 
   <buildtool_depend>ament_cmake</buildtool_depend>
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
@@ -15,6 +15,7 @@
   <depend>geometry_msgs</depend>
   <depend>builtin_interfaces</depend>
   <depend>action_msgs</depend>
+  <depend>vision_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
 

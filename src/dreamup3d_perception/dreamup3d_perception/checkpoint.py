@@ -15,9 +15,18 @@ import torch
 from dreamup3d_perception.config import DreamUp3DConfig, check_compatible, get_preset
 from dreamup3d_perception.model import DreamUp3D
 from workcell.errors import CheckpointError
+from workcell.paths import package_share
 
-# repository root / models / dreamup3d_cpu
-DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[3] / "models" / "dreamup3d_cpu"
+
+def default_model_dir() -> Path:
+    """The shipped model: share/dreamup3d_perception/models/dreamup3d_cpu, found through the ament index."""
+    return package_share("dreamup3d_perception") / "models" / "dreamup3d_cpu"
+
+
+def __getattr__(name: str) -> Path:
+    if name == "DEFAULT_MODEL_DIR":  # looked up when first used, not at import
+        return default_model_dir()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def save_checkpoint(path: str | Path, model: DreamUp3D, extra: dict[str, Any] | None = None) -> None:
@@ -54,7 +63,7 @@ def load_model(path: str | Path | None = None, preset: str | None = None, overri
 
     overrides: inference-only options, e.g. {"object": {"shape_completion": False}} for the ObPose mode.
     """
-    payload = read_checkpoint(path or DEFAULT_MODEL_DIR)
+    payload = read_checkpoint(path or default_model_dir())
     cfg = DreamUp3DConfig.from_dict(payload["config"])
     claimed = preset or cfg.preset
     if claimed in ("cpu", "gpu", "test"):
@@ -111,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m dreamup3d_perception.checkpoint",
         description="Show a DreamUp3D checkpoint's inference options, or change them (--set); the weights are not touched.")
-    p.add_argument("checkpoint", nargs="?", default=str(DEFAULT_MODEL_DIR), help="checkpoint file or directory (default: shipped)")
+    p.add_argument("checkpoint", nargs="?", default=str(default_model_dir()), help="checkpoint file or directory (default: shipped)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="an inference option (JSON value), e.g. completion_seeds=2; repeatable")
     args = p.parse_args(argv)

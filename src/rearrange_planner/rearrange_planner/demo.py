@@ -26,10 +26,14 @@ import numpy as np
 from rearrange_planner.report import ObjectRow, format_table, write_report
 from rearrange_planner.tasks import task_for_objects
 from workcell.errors import CheckpointError, ConfigError, WorkcellError
+from workcell.paths import package_file, package_share
 
-REPO = Path(__file__).resolve().parents[3]
-LAUNCH = REPO / "ros_ws" / "launch" / "demo.launch.yaml"
-DEFAULT_CHECKPOINT = REPO / "models" / "dreamup3d_cpu" / "model.pt"
+
+def default_checkpoint() -> Path:
+    """The shipped DreamUp3D model, installed in share/dreamup3d_perception (ament index)."""
+    return package_share("dreamup3d_perception") / "models" / "dreamup3d_cpu" / "model.pt"
+
+
 PERCEPTIONS = ("dreamup3d", "geometric", "oracle")
 
 
@@ -53,7 +57,7 @@ def check_perception(args: argparse.Namespace) -> str:
     """The checkpoint the demo will use; an error (never a silent fallback) when it is missing."""
     if args.perception != "dreamup3d":
         return ""
-    ckpt = Path(args.checkpoint) if args.checkpoint else DEFAULT_CHECKPOINT
+    ckpt = Path(args.checkpoint) if args.checkpoint else default_checkpoint()
     if ckpt.is_dir():
         ckpt = ckpt / "model.pt"
     if not ckpt.is_file():
@@ -107,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     task = task_for_objects(args.objects)
     seed = task.episode_seed(args.episode)
     stamp = time.strftime("%Y%m%d_%H%M%S", time.gmtime())
-    out = Path(args.out) if args.out else REPO / "runs" / f"demo_{stamp}"
+    out = Path(args.out) if args.out else Path("runs") / f"demo_{stamp}"
     out.mkdir(parents=True, exist_ok=True)
     bag = out / "bag"
     if bag.exists():
@@ -133,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
         say(msg)
 
     say("\n[1/6] starting the simulator, the planner and the recorder as separate ROS 2 processes ...")
-    with LaunchSession(LAUNCH, launch_args, echo=args.echo) as session:
+    launch = package_file("rearrange_planner", "launch", "demo.launch.yaml")
+    with LaunchSession(launch, launch_args, echo=args.echo) as session:
         owns = init_ros()
         try:
             with StackClient() as client:

@@ -11,7 +11,7 @@
   one scene with robot_meshes decimated and collision against visual (colour, mask, depth
   differences), optionally the render CPU of each setting, interleaved (--mesh-rounds).
 - camera rate over ROS (sim_camera_rate.json + .md): the node in its own process
-  (ros_ws/launch/sim.launch.yaml), colour/depth/camera_info counted in this process,
+  (sim.launch.yaml of the sim_bridge package), colour/depth/camera_info counted in this process,
   while physics runs idle and while a pick-and-place moves the arm.
 """
 
@@ -422,14 +422,13 @@ def _ros_rate_case(resolution: str, seconds: float, rate_hz: float, gt_every: in
     from workcell import constants as C
     from workcell.geometry import quaternion_from_yaw
     from workcell.launch.session import LaunchSession
+    from workcell.paths import package_file
     from workcell.records import Pose
     from workcell.ros.action_client import SafeActionClient as ActionClient
     from workcell.ros.conversions import pose_to_msg, stamp_to_ns
     from workcell.ros.qos import sensor_qos
 
-    launch = Path(__file__).resolve().parents[3] / "ros_ws" / "launch" / "sim.launch.yaml"
-    if not launch.exists():
-        launch = Path("ros_ws/launch/sim.launch.yaml")
+    launch = package_file("sim_bridge", "launch", "sim.launch.yaml")
     args = {"resolution": resolution, "rate_hz": str(rate_hz), "scene_seed": "2000003", "object_count": "3",
             "ground_truth_every": str(gt_every), "robot_meshes": robot_meshes,
             "egl_shadow_map": "true" if shadow_map else "false", "render_threads": str(render_threads)}

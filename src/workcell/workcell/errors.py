@@ -37,3 +37,7 @@ class SimError(WorkcellError):
 
 class DatasetError(WorkcellError):
     """A dataset directory is missing, incomplete, or of another kind."""
+
+
+class ResourceError(WorkcellError):
+    """An installed file (a package's share directory, a shipped model, a launch file) cannot be found."""
