@@ -25,10 +25,21 @@ from apex_tracker.checkpoint import load_model
 from apex_tracker.model import Apex, ApexState, box_to_pixels, component_values, read_labels_published
 from workcell.errors import InputError
 from workcell.numerics import autocast
-from workcell.paths import REPO_ROOT
+from workcell.paths import REPO_ROOT, package_share  # noqa: F401 - REPO_ROOT re-exported for apex_tracker.bench
 from workcell.records import ObjectEstimate, RGBDFrame, SceneEstimate
 
-DEFAULT_CHECKPOINT = REPO_ROOT / "models" / "apex_cpu" / "model.pt"
+
+def default_checkpoint() -> Path:
+    """The shipped model: share/apex_tracker/models/apex_cpu/model.pt, found through the ament index."""
+    return package_share("apex_tracker") / "models" / "apex_cpu" / "model.pt"
+
+
+def __getattr__(name: str) -> Path:
+    if name == "DEFAULT_CHECKPOINT":  # looked up when first used, not at import
+        return default_checkpoint()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 MAX_LABEL = 65534  # uint16 labels; 65535 means "unlabeled" in vision_msgs
 
 
@@ -126,4 +137,4 @@ def _cover(box: np.ndarray, seg: np.ndarray) -> np.ndarray:
 
 def make_apex(checkpoint: str | Path | None = None, threads: int | None = None, **_: object) -> ApexPipeline:
     """The registered factory: load ``checkpoint`` (default: the shipped models/apex_cpu/model.pt)."""
-    return ApexPipeline(load_model(checkpoint or DEFAULT_CHECKPOINT), threads=threads)
+    return ApexPipeline(load_model(checkpoint or default_checkpoint()), threads=threads)
