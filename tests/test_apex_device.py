@@ -14,9 +14,10 @@ import torch
 
 from apex_tracker.config import get_preset
 from apex_tracker.data import VideoFolder, load_video, synthetic_video
-from apex_tracker.model import Apex, model_device, read_labels
+from apex_tracker.model import Apex, model_device
 from apex_tracker.pack import decode_frames, encode_frames
 from apex_tracker.pack import main as pack_main
+from apex_tracker.readout import read_labels
 from apex_tracker.train import main as train_main
 from apex_tracker.train import resolve_device
 from workcell.errors import ConfigError, DatasetError
@@ -32,7 +33,7 @@ def test_no_tensor_is_made_on_the_default_device():
     """With the default device set to 'meta', a tensor made without ``device=`` lands there and the first op
     that mixes it with the CPU input raises: the model must run as on CUDA, where such a tensor would sit on the CPU."""
     cfg = get_preset("test", readout="posterior", readout_size=64, readout_local=True, prop_residual=True,
-                     prop_keep_by_mass=True, inclusive_kl=True, filter_min_mass=1.0, readout_sigma_scale=0.7)
+                     prop_keep_by_mass=True, inclusive_kl=True, filter_min_mass=1.0)
     model = Apex(cfg)
     x = torch.rand(2, 3, 3, 32, 32)
     frame = torch.rand(1, 3, 64, 64)
@@ -41,7 +42,7 @@ def test_no_tensor_is_made_on_the_default_device():
         # the detector works: a tensor made without device= cannot meet the CPU input
         with pytest.raises(RuntimeError, match="device"):
             _ = torch.zeros(3) + torch.ones(3, device="cpu")
-        terms = model(x, tau=0.7, keep_floor=0.1)
+        terms = model(x, tau=0.7)
         terms["loss"].backward()
         model.eval()
         outs = model.infer(x[:1])

@@ -10,10 +10,11 @@ import pytest
 import torch
 
 from apex_tracker.checkpoint import load_model, save_model
-from apex_tracker.config import ABLATIONS, PRESETS, get_preset
+from apex_tracker.config import ABLATIONS, MODEL_ALONE, PRESETS, get_preset
 from apex_tracker.data import sample_clips, synthetic_video
-from apex_tracker.model import Apex, context_term, crop, labels_from_output, place
+from apex_tracker.model import Apex, context_term, crop, place
 from apex_tracker.pipeline import DEFAULT_CHECKPOINT, REPO_ROOT, ApexPipeline
+from apex_tracker.readout import labels_from_output
 from workcell.errors import CheckpointError, ConfigError, InputError
 from workcell.paths import repo_relative
 from workcell.records import CameraModel, RGBDFrame
@@ -121,7 +122,7 @@ def test_stn_crop_and_place_are_inverse():
 
 def test_all_ablations_run():
     for ab in ABLATIONS:
-        model = Apex(get_preset("test", ablation=ab))
+        model = Apex(get_preset("test", ablation=ab, **MODEL_ALONE))  # the gaussian ones have no posterior readout
         terms = model(_video(model.cfg, 1, 2))
         assert torch.isfinite(terms["loss"]), ab
     with pytest.raises(ConfigError):
@@ -210,11 +211,21 @@ def _frames(S=48, T=6):
     return v, [RGBDFrame(v.rgb[t], np.zeros((S, S), np.float32), cam, None, stamp_ns=t * 10**8) for t in range(T)]
 
 
+def _eager(model: Apex) -> Apex:
+    """An untrained model made to find objects: every discovery proposed, with strong masks (the shipped filter by
+    mask mass drops an untrained model's faint ones), so that its outputs hold present tracks."""
+    with torch.no_grad():
+        model.disc_proposal[2].bias.fill_(6.0)
+        model.decoder.net[-1].bias[3].fill_(3.0)
+    return model
+
+
 def test_pipeline_records_and_state():
-    model = Apex(get_preset("test"))
+    model = _eager(Apex(get_preset("test")))
     pipe = ApexPipeline(model)
     _, frames = _frames()
     ests = [pipe.process(f) for f in frames]
+    assert all(est.objects for est in ests)
     for f, est in zip(frames, ests):
         assert est.instance_mask.shape == (48, 48) and est.instance_mask.dtype == np.uint16
         assert est.stamp_ns == f.stamp_ns
@@ -239,7 +250,7 @@ def test_pipeline_with_merged_segments_boxes_cover_them():
 
     # merge_colour 2 > sqrt(3), the largest RGB distance: every pair of touching segments merges
     cfg = dataclasses.replace(get_preset("test"), merge_colour=2.0, merge_min_border=1).validate()
-    model = Apex(cfg)
+    model = _eager(Apex(cfg))
     _, frames = _frames()
     model.cfg = dataclasses.replace(cfg, merge_keep_id=True)
     pipe = ApexPipeline(model)
@@ -268,7 +279,7 @@ def test_pipeline_with_merged_segments_boxes_cover_them():
 
 
 def test_labels_from_output_uses_track_ids():
-    model = Apex(get_preset("test")).eval()
+    model = _eager(Apex(get_preset("test"))).eval()
     v, _ = _frames(32, 2)
     x = torch.from_numpy(v.rgb).permute(0, 3, 1, 2).float()[None] / 255.0
     out = model.infer(x)[0]
@@ -277,7 +288,7 @@ def test_labels_from_output_uses_track_ids():
     comp, track = labels_from_output(out)
     assert comp.shape == track.shape == (1, 32, 32)
     present_ids = set(out.ids[0][out.ids[0] > 0].tolist())
-    assert set(torch.unique(track).tolist()) - {0} <= present_ids
+    assert present_ids and set(torch.unique(track).tolist()) - {0} <= present_ids
 
 
 def test_posterior_readout_is_the_sgmm_posterior():
@@ -289,7 +300,7 @@ def test_posterior_readout_is_the_sgmm_posterior():
     from apex_tracker.checkpoint import set_inference_options
 
     torch.manual_seed(0)
-    model = Apex(get_preset("test")).eval()
+    model = _eager(Apex(get_preset("test", **MODEL_ALONE))).eval()
     v, _ = _frames(32, 3)
     x = torch.from_numpy(v.rgb).permute(0, 3, 1, 2).float()[None] / 255.0
     base = model.infer(x)
@@ -309,16 +320,9 @@ def test_posterior_readout_is_the_sgmm_posterior():
         r = o.resp.clone()
         r[:, 1:][o.pres < 0.5] = -1.0
         assert torch.equal(comp, r.argmax(1))
-    # posterior_filter: the object filter counts a candidate's pixels by the posterior; the labels stay its argmax
-    set_inference_options(model, ["readout=posterior_filter", "filter_min_mass=4"])
-    for o in model.infer(x):
-        comp, track = labels_from_output(o)
-        owned = (o.resp[:, 1:] > 0.5).float().sum((2, 3))  # (1, K1)
-        tracked = o.ids[0] > 0
-        assert bool((owned[0][tracked] >= 4).all())  # a tracked candidate owns >= filter_min_mass posterior pixels
-        assert set(torch.unique(track).tolist()) - {0} <= set(o.ids[0][tracked].tolist())
-    with pytest.raises(ConfigError):
-        set_inference_options(model, ["readout=best"])
+    for bad in ("readout=best", "readout=posterior_filter"):
+        with pytest.raises(ConfigError):
+            set_inference_options(model, [bad])
     with pytest.raises(ConfigError):
         dataclasses.replace(get_preset("test"), ablation="gaussian", readout="posterior").validate()
 
@@ -330,9 +334,9 @@ def test_labels_at_a_higher_resolution():
     import dataclasses
 
     from apex_tracker.checkpoint import set_inference_options
-    from apex_tracker.model import labels_at, read_labels
+    from apex_tracker.readout import labels_at, read_labels
 
-    model = Apex(get_preset("test")).eval()
+    model = _eager(Apex(get_preset("test", **MODEL_ALONE))).eval()
     S = model.cfg.image_size
     v, frames = _frames(S, 3)
     x = torch.from_numpy(v.rgb).permute(0, 3, 1, 2).float()[None] / 255.0
@@ -368,19 +372,8 @@ def test_labels_at_a_higher_resolution():
             assert int(local[0, yy, xx]) in set(near.flatten().tolist())
     with pytest.raises(ConfigError):
         set_inference_options(model, ["readout_local=maybe"])
-    # readout_sigma_scale: a temperature of the 2S read only; 1 changes nothing, and near 0 the colour alone decides
-    # (the mixing weights no longer matter: uniform ones give the same labels)
-    set_inference_options(model, ["readout_local=false", "readout_sigma_scale=1.0"])
+    set_inference_options(model, ["readout_local=false"])  # without merges, read_labels is labels_at at readout_size
     assert torch.equal(read_labels(outs[0], model.cfg, hi)[0], labels_at(outs[0], hi, model.cfg)[0])
-    set_inference_options(model, ["readout_sigma_scale=0.001"])
-    sharp = labels_at(outs[0], hi, model.cfg)[0]
-    flat = dataclasses.replace(outs[0], masks=torch.full_like(outs[0].masks, 1.0 / outs[0].masks.shape[1]))
-    assert torch.equal(sharp, labels_at(flat, hi, model.cfg)[0])
-    assert not torch.equal(labels_at(flat, hi, dataclasses.replace(model.cfg, readout_sigma_scale=1.0))[0],
-                           labels_at(outs[0], hi, dataclasses.replace(model.cfg, readout_sigma_scale=1.0))[0])
-    for bad in ("readout_sigma_scale=0", "readout_sigma_scale=-1"):
-        with pytest.raises(ConfigError):
-            set_inference_options(model, [bad])
     for bad in ({"readout_size": S // 2, "readout": "posterior"}, {"readout_size": 2 * S, "readout": "masks"}):
         with pytest.raises(ConfigError):
             dataclasses.replace(get_preset("test"), **bad).validate()
@@ -441,23 +434,25 @@ def test_train_init_reinit_restores_the_construction_init(tmp_path, capsys):
 
 
 def test_train_init_from_another_image_size(tmp_path, capsys):
-    """--init with weights of another resolution (session 15's 128x128 fine-tune of 64x64 weights): the
-    convolutions carry over, the static background is re-set at the new size, and the background encoder's extra
-    layer starts new; weights of another architecture are still refused."""
+    """--init with weights of another resolution (e.g. a 128x128 fine-tune of 64x64 weights): the convolutions
+    carry over, the static background is re-set at the new size, and the background encoder's extra layer and its
+    decoder's upsampling stack start new; weights of another architecture are still refused."""
     from workcell.cli.main import main
 
     base = ["train", "apex", "--config", "test", "--synthetic", "4", "--quiet", "--iterations", "1"]
     assert main([*base, "--out", str(tmp_path / "a")]) == 0  # 32x32 (the test preset)
     src = torch.load(tmp_path / "a" / "best.pt", weights_only=True)["state_dict"]
-    size, mod = 2 * get_preset("test").image_size, get_preset("test").image_size // 4
+    size = 2 * get_preset("test").image_size
     rc = main([*base, "--out", str(tmp_path / "b"), "--lr", "0", "--init", str(tmp_path / "a" / "best.pt"),
-               "--set", f"image_size={size}", "--set", f"bg_mod_size={mod}"])
+               "--set", f"image_size={size}"])
     assert rc == 0
     sd = torch.load(tmp_path / "b" / "last.pt", weights_only=True)["state_dict"]
     assert sd["background.static"].shape[-1] == size
     shared = [k for k in src if k in sd and src[k].shape == sd[k].shape and not k.startswith("background.")]
     assert shared and all(torch.equal(sd[k], src[k]) for k in shared)  # lr 0: carried over unchanged
     assert any(k.startswith("background.enc.") and k not in src for k in sd)  # the new downsampling layer
+    assert any(k.startswith("background.dec.") and k not in src for k in sd)  # the decoder's longer stack
+    assert torch.equal(sd["background.enc.0.0.weight"], src["background.enc.0.0.weight"])  # the rest carried over
     rc = main([*base, "--out", str(tmp_path / "c"), "--init", str(tmp_path / "a" / "best.pt"), "--set", "feat_channels=24"])
     assert rc != 0 and "do not fit this config" in capsys.readouterr().err
 
@@ -497,50 +492,22 @@ def test_object_filtering_by_mask_mass():
     assert ids[0, P + 1] == P + 1 and (ids[0, P:][torch.arange(D) != 1] == -1).all()  # one new track
     assert new_state.pres[0, :2].tolist() == [1.0, 1.0] and (new_state.pres[0, 2:] == 0).all()
     assert new_state.ids[0, :2].tolist() == [P + 1, 1]  # ranked by the pixels they explain
-    # presence alone (the first checkpoint's filter): every present candidate gets an id / a slot
-    model0 = Apex(get_preset("test"))
+    # presence alone (filter_min_mass 0, the thesis's filter): every present candidate gets an id / a slot
+    model0 = Apex(get_preset("test", filter_min_mass=0.0, prop_keep_by_mass=False))
     args0, _ = _filter_inputs(model0)
     _, ids0, _, _, _ = model0._next_state(*args0, owned)
     assert (ids0[0] > 0).all()
 
 
-def test_config_overrides_and_background_resolution():
+def test_config_overrides():
     from apex_tracker.train import _parse_set
 
-    o = _parse_set(["max_scale=0.5", "bg_mod_size=4", "bf16=false", "enc_channels=8,16,16", "filter_min_mass=4"])
-    assert o == {"max_scale": 0.5, "bg_mod_size": 4, "bf16": False, "enc_channels": (8, 16, 16), "filter_min_mass": 4.0}
+    o = _parse_set(["max_scale=0.5", "readout_size=0", "bf16=false", "enc_channels=8,16,16", "filter_min_mass=4"])
+    assert o == {"max_scale": 0.5, "readout_size": 0, "bf16": False, "enc_channels": (8, 16, 16), "filter_min_mass": 4.0}
     with pytest.raises(ConfigError):
         _parse_set(["no_such_field=1"])
     with pytest.raises(ConfigError):
-        get_preset("test", bg_mod_size=6)
-    cfg = get_preset("test", bg_mod_size=4)
-    model = Apex(cfg)
-    assert model.background.decode(torch.zeros(2, cfg.z_bg_dim)).shape == (2, 3, cfg.image_size, cfg.image_size)
-    assert torch.isfinite(model(_video(cfg, 1, 2))["loss"])
-
-
-def test_discovery_dropout_only_in_training_after_the_first_frame():
-    """disc_dropout: in training, a dropped frame has no discovered object present (only propagation can
-    explain it); the first frame of a clip and inference keep discovery."""
-    with pytest.raises(ConfigError):
-        get_preset("test", disc_dropout=1.0)
-    cfg = get_preset("test", disc_dropout=0.999)
-    P = cfg.max_objects
-    model = Apex(cfg)
-    x = _video(cfg, 2, 3)
-    model.train()
-    state = model.init_state(2)
-    out0, state = model.step(x[:, 0], state, tau=0.5)
-    out1, _ = model.step(x[:, 1], state, tau=0.5)
-    assert out0.pres_prob[:, P:].max() > 0.01  # first frame: discovery runs
-    assert out1.pres_prob[:, P:].max() < 1e-6  # later frames: dropped
-    model.eval()
-    with torch.no_grad():
-        state = model.init_state(2)
-        _, state = model.step(x[:, 0], state, sample=False)
-        out1e, _ = model.step(x[:, 1], state, sample=False)
-    assert out1e.pres_prob[:, P:].max() > 0.01  # inference never drops discovery
-    assert torch.isfinite(model.train()(x)["loss"])
+        _parse_set(["bg_mod_size=4"])  # not an option of this model
 
 
 def test_residual_propagation_starts_by_repeating_the_object():
@@ -573,7 +540,7 @@ def test_propagated_presence_by_mask_mass():
     """prop_keep_by_mass: a carried object is present (q = 1) whatever the presence RNN says; only the
     mask-mass filter can drop it. Refused without a mass filter."""
     with pytest.raises(ConfigError):
-        get_preset("test", prop_keep_by_mass=True)
+        get_preset("test", prop_keep_by_mass=True, filter_min_mass=0.0)
     cfg = get_preset("test", prop_keep_by_mass=True, filter_min_mass=1.0, prop_residual=True)
     P = cfg.max_objects
     model = Apex(cfg).eval()
@@ -660,7 +627,7 @@ def test_bf16_autocast_only_where_the_device_has_it(monkeypatch):
         monkeypatch.setattr(numerics, "native_bf16", lambda device_type, native=native: native)
         for bf16 in (False, True):
             torch.manual_seed(0)
-            model = Apex(get_preset("test", bf16=bf16))
+            model = _eager(Apex(get_preset("test", bf16=bf16)))
             pipe = ApexPipeline(model)
             seen = []
             monkeypatch.setattr(model, "step", _recording_step(model.step, seen))
@@ -681,9 +648,9 @@ def _recording_step(step, seen):
 def test_merge_segments_joins_touching_fragments_of_one_colour():
     import dataclasses
 
-    from apex_tracker.model import merge_segments
+    from apex_tracker.ids import merge_segments
 
-    cfg = dataclasses.replace(get_preset("test"), merge_colour=0.15, merge_min_border=3).validate()
+    cfg = dataclasses.replace(get_preset("test"), merge_colour=0.15, merge_min_border=3, merge_keep_id=False).validate()
     # components 1 and 2: two halves of one red block (shades 0.05 apart) touching along 6 edges; component 3: a
     # white block touching 2 along 6 edges; component 4: red, but apart from the others
     comp = torch.zeros(1, 10, 12, dtype=torch.long)
@@ -698,27 +665,19 @@ def test_merge_segments_joins_touching_fragments_of_one_colour():
     assert torch.equal(merged[0][comp[0] == 3].unique(), torch.tensor([3]))  # another colour: kept apart
     assert torch.equal(merged[0][comp[0] == 4].unique(), torch.tensor([4]))  # the same colour, not touching
     assert torch.equal(merged[0][comp[0] == 0].unique(), torch.tensor([0]))
-    # a border shorter than merge_min_border joins nothing; merge_colour 0 (the default) is off in read_labels
+    # a border shorter than merge_min_border joins nothing
     assert torch.equal(merge_segments(comp, frame, ids, dataclasses.replace(cfg, merge_min_border=7)), comp)
-    # merge_what: components 2 and 3 have one z_what direction, so with it the white block joins the red one too
-    z = torch.randn(1, 4, 8)
-    z[0, 2] = 3.0 * z[0, 1]
-    joined = merge_segments(comp, frame, ids, dataclasses.replace(cfg, merge_what=0.01), z)
-    assert torch.equal(joined[0][comp[0] == 3].unique(), torch.tensor([2]))
-    assert torch.equal(joined[0][comp[0] == 4].unique(), torch.tensor([4]))
-    assert torch.equal(merge_segments(comp, frame, ids, cfg, z), merged)  # merge_what 0: z_what unused
     # merge_keep_id: the group keeps the id published in the previous frame (7, component 1), not the oldest (3)
     kept = merge_segments(comp, frame, ids, dataclasses.replace(cfg, merge_keep_id=True), published=[{7: 7, 5: 5}])
     assert torch.equal(kept[0][comp[0] == 2].unique(), torch.tensor([1]))
     assert torch.equal(merge_segments(comp, frame, ids, cfg, published=[{7: 7}]), merged)  # off: the oldest
-    assert get_preset("test").merge_colour == 0.0
-    for bad in ({"merge_colour": -0.1}, {"merge_min_border": 0}, {"merge_what": 0.1}, {"merge_colour": 0.2, "merge_what": 3.0}):
+    for bad in ({"merge_colour": -0.1}, {"merge_min_border": 0}):
         with pytest.raises(ConfigError):
             dataclasses.replace(get_preset("test"), **bad).validate()
 
 
 def test_argmax_channels_is_torchs_argmax():
-    from apex_tracker.model import argmax_channels
+    from apex_tracker.readout import argmax_channels
 
     x = torch.randn(2, 7, 9, 11)
     x[:, 3] = x[:, 1]  # ties: the first maximum, as torch's
@@ -728,7 +687,7 @@ def test_argmax_channels_is_torchs_argmax():
 
 
 def test_carry_ids_keeps_a_merged_segments_id_after_its_owner_left():
-    from apex_tracker.model import carry_ids, published_ids
+    from apex_tracker.ids import carry_ids, published_ids
 
     # frame t: tracks 3 and 5 (components 1, 2) merged, published as 3; track 8 (component 3) alone
     ids = torch.tensor([[3, 5, 8]])

@@ -2,25 +2,17 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
 import torch
 
-from apex_tracker.config import PRESETS, ApexConfig
+from apex_tracker.config import INFERENCE_FIELDS, PRESETS, ApexConfig, coerce_option, with_options
 from apex_tracker.model import Apex
 from workcell.errors import CheckpointError, ConfigError
 
-# config fields that shape no tensor and may change at inference: object filtering (thesis sec. 4.3.3) and
-# the readout of the labels (ApexConfig.readout)
-# max_objects (P, the carried slots) sizes only the recurrent state (ApexState), no weight: it can differ from training
-INFERENCE_FIELDS = ("pres_threshold", "filter_min_mass", "readout", "readout_size", "readout_local", "max_objects",
-                    "readout_sigma_scale", "merge_colour", "merge_min_border", "merge_what",
-                    "merge_keep_id", "merge_carry_id")
-TEXT_FIELDS = ("readout",)  # the others are numbers
-INT_FIELDS = ("readout_size", "max_objects", "merge_min_border")
-BOOL_FIELDS = ("readout_local", "merge_keep_id", "merge_carry_id")
+__all__ = ["INFERENCE_FIELDS", "compare_weights", "cpu_state_dict", "load_model", "parse_inference_options",
+           "save_model", "set_inference_options"]
 
 
 def cpu_state_dict(model: torch.nn.Module) -> dict[str, torch.Tensor]:
@@ -51,7 +43,7 @@ def load_model(path: Path | str, preset: str | None = None) -> Apex:
         if preset not in PRESETS:
             raise CheckpointError(f"{path}: unknown preset {preset!r}")
         want = PRESETS[preset]
-        arch = ("image_size", "enc_channels", "feat_channels", "grid", "z_what_dim", "z_bg_dim", "rnn_hidden", "feat_glimpse", "obj_glimpse", "bg_mod_size", "ablation")
+        arch = ("image_size", "enc_channels", "feat_channels", "grid", "z_what_dim", "z_bg_dim", "rnn_hidden", "feat_glimpse", "obj_glimpse", "ablation")
         diff = [k for k in arch if getattr(want, k) != getattr(cfg, k)]
         if diff:
             raise CheckpointError(f"{path}: trained with another config than preset {preset!r} (differs in {diff})")
@@ -64,35 +56,26 @@ def load_model(path: Path | str, preset: str | None = None) -> Apex:
     return model
 
 
-def parse_inference_options(items: list[str]) -> dict[str, float | str | bool]:
-    """``KEY=VALUE`` strings -> {field: value} for INFERENCE_FIELDS (numbers, text for TEXT_FIELDS); anything else
-    is refused (ConfigError)."""
-    new: dict[str, float | str | bool] = {}
+def parse_inference_options(items: list[str]) -> dict[str, float | int | str | bool]:
+    """``KEY=VALUE`` strings -> {field: value} for INFERENCE_FIELDS (typed as the field, config.coerce_option);
+    anything else is refused (ConfigError)."""
+    new: dict[str, float | int | str | bool] = {}
     for item in items:
         key, sep, val = item.partition("=")
         if not sep or key not in INFERENCE_FIELDS:
             raise ConfigError(f"--set {item!r}: expected KEY=VALUE with KEY one of {', '.join(INFERENCE_FIELDS)}")
-        if key in TEXT_FIELDS:
-            new[key] = val
-            continue
-        if key in BOOL_FIELDS:
-            if val.lower() not in ("true", "false", "1", "0"):
-                raise ConfigError(f"--set {item!r}: {val!r} is not true or false")
-            new[key] = val.lower() in ("true", "1")
-            continue
         try:
-            new[key] = int(val) if key in INT_FIELDS else float(val)
-        except ValueError as exc:
-            raise ConfigError(f"--set {item!r}: {val!r} is not a number") from exc
+            new[key] = coerce_option(key, val)
+        except ConfigError as exc:
+            raise ConfigError(f"--set {item!r}: {exc}") from exc
     return new
 
 
-def set_inference_options(model: Apex, items: list[str]) -> None:
-    """Change inference-time fields of a loaded model's config (``KEY=VALUE``; the config is frozen, and the
-    submodules read their sizes at construction only, so replacing it is enough)."""
-    new = parse_inference_options(items)
-    if new:
-        model.cfg = dataclasses.replace(model.cfg, **new).validate()
+def set_inference_options(model: Apex, items: list[str] | dict[str, object]) -> None:
+    """Change inference-time fields of a loaded model's config (``KEY=VALUE`` strings, or {field: value}; the
+    config is frozen, and the submodules read their sizes at construction only, so replacing it is enough)."""
+    new = parse_inference_options(items) if isinstance(items, list) else dict(items)
+    model.cfg = with_options(model.cfg, new)
 
 
 def compare_weights(a: Path | str, b: Path | str) -> list[str]:

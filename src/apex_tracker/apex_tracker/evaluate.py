@@ -26,7 +26,8 @@ import numpy as np
 import torch
 
 from apex_tracker.data import Video
-from apex_tracker.model import Apex, model_device, read_video_labels
+from apex_tracker.model import Apex, model_device
+from apex_tracker.readout import read_video_labels
 
 ROBOT_LABEL = 65000
 ROBOT_MIN_PIXELS = 20
@@ -119,7 +120,7 @@ def score_videos(
                 "msc": msc(with_robot[t], tracks[t]),
                 "ari_robot_as_bg": ari(mask[t], tracks[t]),
             }
-            n_obj = len(np.unique(mask[t][mask[t] > 0]))  # ARI-FG split by the objects visible (session 10)
+            n_obj = len(np.unique(mask[t][mask[t] > 0]))  # ARI-FG split by the objects visible
             r["ari_fg_one_object"] = r["ari_fg"] if n_obj == 1 else float("nan")
             r["ari_fg_two_plus"] = r["ari_fg"] if n_obj >= 2 else float("nan")
             rows.append(r)

@@ -8,7 +8,8 @@ import numpy as np
 import torch
 
 from apex_tracker.data import Video
-from apex_tracker.model import Apex, labels_from_output, model_device, read_video_labels
+from apex_tracker.model import Apex, model_device
+from apex_tracker.readout import labels_from_output, read_video_labels
 
 
 def _palette(n: int = 4096) -> np.ndarray:

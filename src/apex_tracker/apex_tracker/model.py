@@ -7,19 +7,17 @@ candidates per frame (the thesis's K-1), g object patch side, c the mask-logit b
 A box is (cx, cy, sx, sy): centre in normalised image coordinates [-1, 1] and side lengths as a
 fraction of the image side (so the half-extent in normalised units is sx).
 
+The label readout (FrameOutput -> label image) is apex_tracker.readout, the published ids apex_tracker.ids.
 No rclpy here: the node and the pipeline call this core.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
-import numpy as np
 import torch
 import torch.nn.functional as Fn
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from torch import Tensor, nn
 
 from apex_tracker.config import ApexConfig
@@ -218,7 +216,7 @@ class BackgroundVAE(nn.Module):
         self.enc = nn.Sequential(*enc)
         self.enc_fc = nn.Linear(32 * 16, 2 * cfg.z_bg_dim)
         self.dec_fc = nn.Linear(cfg.z_bg_dim, 32 * 16)
-        n_up = int(math.log2(cfg.bg_mod // 4))  # 4x4 -> bg_mod x bg_mod (H/4 by default)
+        n_up = int(math.log2(cfg.feat_size // 4))  # 4x4 -> H/4 x W/4
         dec: list[nn.Module] = []
         for _ in range(n_up):
             dec += [nn.Upsample(scale_factor=2.0), conv(32, 32)]
@@ -281,8 +279,7 @@ class FrameOutput:
     kl: Tensor  # (B,) KL terms of this frame
     entropy: Tensor  # (B,) eq. 4.21 for this frame
     # (B, 1+K1, H, W) SGMM posterior responsibilities r_k = m_k N(x; mu_k, sigma_k) / sum_j m_j N(x; mu_j, sigma_j),
-    # computed at inference when ``cfg.readout`` is "posterior" or "posterior_filter" (then the labels are their
-    # argmax), else None
+    # computed at inference when ``cfg.readout`` is "posterior" (then the labels are their argmax), else None
     resp: Tensor | None = None
     # (B, 1+K1, 3, H, W) the components' colour means mu_k (background first), kept at inference with a posterior
     # readout so that the labels can be read at a higher resolution (``labels_at``), else None
@@ -391,8 +388,7 @@ class Apex(nn.Module):
 
     # ------------------------------------------------------------------------------------------
     def step(
-        self, x: Tensor, state: ApexState, tau: float = 0.5, sample: bool = True, need_loss: bool = True,
-        keep_floor: float = 0.0,
+        self, x: Tensor, state: ApexState, tau: float = 0.5, sample: bool = True, need_loss: bool = True
     ) -> tuple[FrameOutput, ApexState]:
         """One frame. x (B, 3, H, W) in [0, 1]. ``sample``: relaxed Bernoulli / reparameterised draws
         (training); otherwise posterior means and hard presence (inference). ``need_loss=False`` skips
@@ -437,8 +433,6 @@ class Apex(nn.Module):
         q_keep = torch.sigmoid(self.pres_head(h_pres).float().squeeze(-1))
         if cfg.prop_keep_by_mass:  # presence of a carried object: kept; the mask-mass filter drops it
             q_keep = torch.ones_like(q_keep)
-        elif keep_floor > 0 and sample:  # propagation warm-up (training): a carried object stays present
-            q_keep = keep_floor + (1.0 - keep_floor) * q_keep
         q_p = q_keep * pres_prev  # an object that was absent cannot come back through propagation
 
         # learned prior p(z_where_t, z_what_t | z_t-1) of propagated objects
@@ -488,9 +482,6 @@ class Apex(nn.Module):
             self.disc_proposal(torch.cat([cd, z_what_d.view(B, D, Dw), z_where_d], -1)).float().squeeze(-1)
         )
         q_d = p_proposal * p_context  # eq. 4.17, (B, D)
-        if cfg.disc_dropout > 0 and sample and self.training and not state.first:
-            keep_disc = (torch.rand(B, 1, device=x.device) >= cfg.disc_dropout).to(q_d.dtype)
-            q_d = q_d * keep_disc  # discovery dropout: this frame only propagation explains objects
         z_pres_d = relaxed_bernoulli(q_d, tau) if sample else (q_d > cfg.pres_threshold).float()
         dp_mu, dp_std = split_gaussian(self.prior_disc.expand(B * D, -1))
         kl_disc_cont = gaussian_kl(
@@ -524,8 +515,6 @@ class Apex(nn.Module):
                 x, m_bg, masks_fg, m_fg, canv, z_pres_p, z_pres_d, q_keep, q_d, pres_prev, kl_prop_cont, kl_disc_cont
             )
         owned = (masks_fg.detach() > 0.5).float().sum((2, 3))  # (B, K1) pixels where m_k holds the majority
-        if cfg.readout == "posterior_filter" and resp is not None:  # inference: pixels the posterior gives k
-            owned = (resp[:, 1:] > 0.5).float().sum((2, 3))
         out_state_and_output = self._next_state(
             x, state, lstm, q_p, q_d, box_p, box_d, z_what_p, z_what_d, z_pres, h_where, h_what, h_pres, h_what_d, owned
         )
@@ -604,7 +593,7 @@ class Apex(nn.Module):
         ``filter_min_mass`` pixels (``owned``, B x K1): a present slot with an empty mask explains nothing and is
         dropped, in training and at inference. The P kept slots are then the present ones owning the most
         pixels, so an empty propagated slot gives its place to a discovery that explains pixels.
-        ``filter_min_mass`` = 0: presence alone, the P most present kept (the first checkpoint).
+        ``filter_min_mass`` = 0: presence alone, the P most present kept (the thesis).
         """
         cfg = self.cfg
         B = x.shape[0]
@@ -676,9 +665,8 @@ class Apex(nn.Module):
         return m_hat * m_fg[:, None], m_fg  # eq. 4.11
 
     # ------------------------------------------------------------------------------------------
-    def forward(self, video: Tensor, tau: float = 0.5, keep_floor: float = 0.0) -> dict[str, Tensor]:
-        """Training pass over a clip. video (B, T, 3, H, W) in [0, 1]; keep_floor: the propagation warm-up's
-        floor on a carried object's presence probability (ApexConfig.keep_floor, annealed by the trainer).
+    def forward(self, video: Tensor, tau: float = 0.5) -> dict[str, Tensor]:
+        """Training pass over a clip. video (B, T, 3, H, W) in [0, 1].
         Returns the loss (negative ELBO + entropy loss, per frame and pixel) and its terms (means over batch)."""
         cfg = self.cfg
         B, T = video.shape[:2]
@@ -687,7 +675,7 @@ class Apex(nn.Module):
         n_present = video.new_zeros(())
         for t in range(T):
             with autocast(cfg.bf16, video.device.type):
-                out, state = self.step(video[:, t], state, tau=tau, sample=True, keep_floor=keep_floor)
+                out, state = self.step(video[:, t], state, tau=tau, sample=True)
             loglik = loglik + out.loglik
             kl = kl + out.kl
             ent = ent + out.entropy
@@ -734,202 +722,3 @@ def _responsibilities(joint: Tensor, z_pres: Tensor) -> Tensor:
     mixing weight gets no share): joint (B, 1+K1, H, W) log m_k N(x; mu_k, sigma_k), z_pres (B, K1) -> (B, 1+K1, H, W)."""
     keep = torch.cat([torch.ones_like(z_pres[:, :1]), (z_pres > 0.5).to(z_pres.dtype)], 1) > 0.5  # (B, 1+K1)
     return torch.softmax(joint.masked_fill(~keep[..., None, None], float("-inf")), dim=1)
-
-
-def argmax_channels(x: Tensor) -> Tensor:
-    """``x.argmax(1)`` for (B, K, H, W) with few channels K, the first maximum on ties (as torch's): one pass over the
-    channels instead of torch's strided reduction over dim 1, which took about 1.6 ms per frame on one CPU thread at
-    128x128 (session 18). NaN never wins here (torch's argmax would return it). Returns (B, H, W) long."""
-    best, idx = x[:, 0], torch.zeros(x.shape[0], *x.shape[2:], dtype=torch.long, device=x.device)
-    for k in range(1, x.shape[1]):
-        better = x[:, k] > best
-        best = torch.where(better, x[:, k], best)
-        idx.masked_fill_(better, k)
-    return idx
-
-
-def labels_from_output(out: FrameOutput) -> tuple[Tensor, Tensor]:
-    """Argmax labels: of the posterior responsibilities when the frame has them (``ApexConfig.readout`` not
-    "masks"), else of the mixing weights m_k. Returns (B, H, W) long component index (0 = background,
-    k = candidate k-1) and (B, H, W) long track-id image (0 = background). Absent candidates get no pixel."""
-    m = (out.resp if out.resp is not None else out.masks).clone()
-    absent = out.pres < 0.5  # (B, K1)
-    m[:, 1:][absent] = -1.0
-    comp = argmax_channels(m)
-    return comp, _track_image(out, comp)
-
-
-def _track_image(out: FrameOutput, comp: Tensor) -> Tensor:
-    """(B, H, W) component indices (0 = background) -> (B, H, W) track ids (0 = background)."""
-    ids = torch.cat([torch.zeros_like(out.ids[:, :1]), out.ids.clamp_min(0)], 1)  # (B, 1+K1)
-    return torch.gather(ids, 1, comp.flatten(1)).view_as(comp)
-
-
-def labels_at(out: FrameOutput, x_hi: Tensor, cfg: ApexConfig) -> tuple[Tensor, Tensor]:
-    """Labels read from the SGMM posterior at the resolution of ``x_hi`` (B, 3, H', W') in [0, 1], the frame at
-    a higher resolution than the model's (``ApexConfig.readout_size``): the mixing weights m_k and the colour means
-    mu_k are upsampled bilinearly (the weights still sum to one), and r_k = m_k N(x'; mu_k, sigma_k) / sum_j ... is
-    evaluated on the sharper frame x', so label borders follow the frame's colour edges instead of the model's
-    64x64 pixel grid; with ``readout_local`` only among the labels the model-resolution readout gives within one
-    model pixel; sigma_fg and sigma_bg multiplied by ``readout_sigma_scale``. Needs a frame from a posterior readout (``out.means``). Returns (B, H', W') component
-    indices and track ids as ``labels_from_output``."""
-    if out.means is None:
-        raise ValueError("labels_at needs a frame output with the component means (a posterior readout at inference)")
-    B, _, _, h, w = out.means.shape
-    size = tuple(x_hi.shape[-2:])
-    # only the background and the candidates present in some batch element (the argmax of the posterior is the
-    # argmax of log m_k N(x; mu_k, sigma_k) over them): a few of the 1 + K1 components, so less work at H' x W'
-    keep = torch.cat([torch.ones_like(out.pres[:, :1]), (out.pres > 0.5).to(out.pres.dtype)], 1) > 0.5  # (B, 1+K1)
-    idx = keep.any(0).nonzero().flatten()  # (K',), 0 first
-    K = len(idx)
-    m = Fn.interpolate(out.masks[:, idx].float(), size=size, mode="bilinear", align_corners=False)
-    mu = Fn.interpolate(out.means[:, idx].float().reshape(B, K * 3, h, w), size=size, mode="bilinear", align_corners=False)
-    allowed = keep[:, idx, None, None]  # (B, K', 1, 1)
-    if cfg.readout_local:  # only the labels of the model-resolution readout within one model pixel
-        low = torch.searchsorted(idx, labels_from_output(out)[0])  # (B, h, w) positions in idx
-        near = Fn.max_pool2d(Fn.one_hot(low, K).permute(0, 3, 1, 2).float(), 3, stride=1, padding=1)
-        allowed = allowed & (Fn.interpolate(near, size=size, mode="nearest") > 0.5)
-    if cfg.readout_sigma_scale != 1.0:  # a sharper (< 1) or softer posterior for this read only
-        cfg = replace(cfg, sigma_fg=cfg.sigma_fg * cfg.readout_sigma_scale, sigma_bg=cfg.sigma_bg * cfg.readout_sigma_scale)
-    joint = sgmm_joint(x_hi, m, mu.view(B, K, 3, *size), cfg).masked_fill(~allowed, float("-inf"))
-    comp = idx[argmax_channels(joint)]  # (B, H', W') component index, 0 = background
-    return comp, _track_image(out, comp)
-
-
-def merge_segments(comp: Tensor, frame: Tensor, ids: Tensor, cfg: ApexConfig, z_what: Tensor | None = None,
-                   published: list[dict[int, int]] | None = None) -> Tensor:
-    """Fragments of one thing published as one segment (``ApexConfig.merge_colour``; a post-process, not the
-    thesis's): comp (B, H, W) component indices (0 = background), frame (B, 3, H, W) in [0, 1] at the same size,
-    ids (B, K1) track ids. Two foreground segments touching along >= ``merge_min_border`` 4-neighbour pixel edges
-    with mean frame colours within ``merge_colour`` (Euclidean, RGB) join one group (single linkage); each group is
-    relabelled to its member with the smallest track id (the oldest track). With ``merge_what`` and ``z_what``
-    (B, K1, Dw), touching pairs whose z_what cosine distance is at most ``merge_what`` join too. With
-    ``merge_keep_id`` and ``published`` (per batch element, {track id: the id it was published under} of the
-    previous frame, ``published_ids``), a group holding a track published under its own id is relabelled to that
-    member instead (the oldest such). Returns (B, H, W) component indices."""
-    K = ids.shape[1] + 1
-    out = comp.clone()
-    for b in range(comp.shape[0]):
-        c = comp[b]
-        flat = c.flatten()
-        n = torch.bincount(flat, minlength=K).clamp_min(1)
-        col = torch.zeros(K, 3, dtype=frame.dtype, device=frame.device).index_add_(0, flat, frame[b].reshape(3, -1).T)
-        col = col / n[:, None]  # (K, 3) mean colour of each segment
-        a = torch.cat([c[:, 1:].flatten(), c[1:].flatten()])
-        o = torch.cat([c[:, :-1].flatten(), c[:-1].flatten()])
-        edge = (a != o) & (a > 0) & (o > 0)
-        lo, hi = torch.minimum(a[edge], o[edge]), torch.maximum(a[edge], o[edge])
-        border = torch.bincount(lo * K + hi, minlength=K * K).view(K, K)  # (K, K) shared edges, upper triangle
-        i, j = (border >= cfg.merge_min_border).nonzero().unbind(1)
-        near = (col[i] - col[j]).norm(dim=1) <= cfg.merge_colour  # touching pairs of one colour
-        if cfg.merge_what > 0 and z_what is not None and len(i):  # ... or of one appearance code (session 18b)
-            zw = torch.cat([torch.zeros_like(z_what[b, :1]), z_what[b]]).float()  # (K, Dw), row 0 the background
-            near = near | (1.0 - Fn.cosine_similarity(zw[i], zw[j], dim=1) <= cfg.merge_what)
-        if not bool(near.any()):
-            continue  # nothing merged
-        i, j = i[near].cpu().numpy(), j[near].cpu().numpy()
-        _, group = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(K, K)), directed=False)
-        tid = ids[b].cpu().numpy()
-        tid = np.where(tid > 0, tid, np.iinfo(np.int64).max)  # (K1,) absent candidates never represent a group
-        group = group[1:]
-        was = np.zeros(K - 1, bool)  # members published under their own id in the previous frame come first
-        if cfg.merge_keep_id and published is not None:
-            was = np.isin(tid, list(published[b].values()))
-        order = np.lexsort((tid, ~was, group))  # by group, then the published first, then the oldest track
-        first = order[np.r_[True, group[order][1:] != group[order][:-1]]]
-        rep = np.empty(K - 1, np.int64)
-        rep[order] = first[np.searchsorted(group[first], group[order])]
-        lut = torch.as_tensor(np.r_[0, rep + 1], dtype=comp.dtype, device=comp.device)
-        out[b] = lut[c]
-    return out
-
-
-def read_labels(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None,
-                published: list[dict[int, int]] | None = None) -> tuple[Tensor, Tensor]:
-    """The published labels of one frame: at ``cfg.readout_size`` (``labels_at`` on ``frame``, the colour frame
-    (B, 3, H', W') in [0, 1] at any resolution, area-resized to readout_size) when that is set and the frame is
-    given, else at the model's resolution (``labels_from_output``); with ``cfg.merge_colour`` and a frame, touching
-    segments of one colour merged (``merge_segments``; ``published``: the previous frame's ``published_ids``, for
-    ``merge_keep_id`` and ``merge_carry_id``). Returns (component indices, published ids), each (B, H, W)."""
-    comp, track, _ = read_labels_published(out, cfg, frame, published)
-    return comp, track
-
-
-def read_labels_published(out: FrameOutput, cfg: ApexConfig, frame: Tensor | None = None,
-                          published: list[dict[int, int]] | None = None
-                          ) -> tuple[Tensor, Tensor, list[dict[int, int]] | None]:
-    """``read_labels`` and, with ``merge_keep_id`` or ``merge_carry_id``, per batch element {track id of each present
-    track: the id it is published under} (``published_ids``), what the next frame's call takes as ``published``
-    (else None)."""
-    keep = cfg.merge_keep_id or cfg.merge_carry_id
-    if frame is None or not (cfg.readout_size or cfg.merge_colour > 0):
-        comp, track = labels_from_output(out)
-        return comp, track, published_ids(comp, track, out.ids) if keep else None
-    S = cfg.readout_size or cfg.image_size
-    if tuple(frame.shape[-2:]) != (S, S):
-        frame = Fn.interpolate(frame.float(), size=(S, S), mode="area")
-    members = labels_at(out, frame, cfg)[0] if cfg.readout_size else labels_from_output(out)[0]
-    comp = merge_segments(members, frame, out.ids, cfg, out.z_what, published) if cfg.merge_colour > 0 else members
-    if cfg.merge_colour > 0 and cfg.merge_carry_id and published is not None:
-        track = carry_ids(members, comp, out.ids, published)
-    else:
-        track = _track_image(out, comp)
-    return comp, track, published_ids(members, track, out.ids) if keep else None
-
-
-def component_values(comp: Tensor, values: Tensor, n: int) -> Tensor:
-    """comp (H, W) component indices in [0, n), values (H, W) one value per component (every pixel of a component
-    holds the same) -> (n,) that value per component (0 for components without pixels)."""
-    return torch.zeros(n, dtype=values.dtype, device=values.device).scatter_(0, comp.flatten(), values.flatten())
-
-
-def published_ids(members: Tensor, track: Tensor, ids: Tensor) -> list[dict[int, int]]:
-    """members (B, H, W) component indices before any merge (0 = background), track (B, H, W) the published ids,
-    ids (B, K1) track ids -> per batch element {track id of each component with pixels: the id published on them}
-    (one per component: a merge publishes a whole group under one id)."""
-    res = []
-    for b in range(members.shape[0]):
-        lab = component_values(members[b], track[b], ids.shape[1] + 1)
-        k = torch.unique(members[b])
-        k = k[k > 0]
-        k = k[ids[b, k - 1] > 0]  # a component without a track id (not present by mass) is published as background
-        res.append(dict(zip(ids[b, k - 1].tolist(), lab[k].tolist())))
-    return res
-
-
-def carry_ids(members: Tensor, comp: Tensor, ids: Tensor, published: list[dict[int, int]]) -> Tensor:
-    """``ApexConfig.merge_carry_id``: members (B, H, W) component indices before the merge, comp (B, H, W) after it
-    (each group under its representative), ids (B, K1), published the previous frame's ``published_ids``. Each
-    segment is published under its representative's track id, except that a segment whose representative was not
-    published under its own id takes the oldest id that one of its members was published under, if no present track
-    owns that id and no other segment took it first (segments in the order of their oldest member). Returns the
-    (B, H, W) published ids."""
-    lab = torch.cat([torch.zeros_like(ids[:, :1]), ids.clamp_min(0)], 1)  # (B, 1+K1) component -> published id
-    for b in range(comp.shape[0]):
-        prev = published[b]
-        rep_of = component_values(members[b], comp[b], ids.shape[1] + 1)  # component -> its group's representative
-        k = [c for c in torch.unique(members[b]).tolist() if c > 0 and int(ids[b, c - 1]) > 0]  # with a track id
-        own = {int(ids[b, c - 1]) for c in k}  # the present tracks' own ids: never carried to another segment
-        groups: dict[int, list[int]] = {}
-        for c in k:
-            groups.setdefault(int(rep_of[c]), []).append(int(ids[b, c - 1]))
-        taken: set[int] = set()
-        for r, m in sorted(groups.items(), key=lambda g: min(g[1])):
-            rid = int(ids[b, r - 1])
-            if prev.get(rid) == rid:
-                continue  # published under its own id before: it keeps it
-            cands = sorted({prev[t] for t in m if prev.get(t, 0) > 0} - own - taken)
-            if cands:
-                lab[b, r] = cands[0]
-                taken.add(cands[0])
-    return torch.gather(lab, 1, comp.flatten(1)).view_as(comp)
-
-
-def read_video_labels(outs: list[FrameOutput], cfg: ApexConfig, frames: Tensor | None = None) -> list[tuple[Tensor, Tensor]]:
-    """``read_labels`` over the frames of one video in order, each told the previous frame's published ids;
-    frames (T, 3, H', W') in [0, 1] or None. Returns per frame (component indices, track ids), each (1, ., .)."""
-    res, published = [], None
-    for t, o in enumerate(outs):
-        comp, track, published = read_labels_published(o, cfg, None if frames is None else frames[t : t + 1], published)
-        res.append((comp, track))
-    return res

@@ -6,6 +6,9 @@ Publishes:   /apex/instance_mask (16UC1, label = track id), /apex/label_info (la
              /apex/markers (MarkerArray, 2D boxes drawn on a plane 1 m in front of the camera),
              /diagnostics
 Services:    /apex/reset (std_srvs/Trigger): forget tracks (call it on a scene reset)
+Parameters:  checkpoint, threads, the topics, time_jump_s, and the APEX inference options
+             (apex_tracker.config.INFERENCE_FIELDS: readout, readout_size, merge_colour, ...), each defaulting to the
+             checkpoint's value and changeable at run time (a value the config refuses is rejected)
 The recurrent state is also reset when the input stamp goes backwards or jumps by more than
 ``time_jump_s``. Frames arriving while the model is busy replace the pending one (counted as drops).
 """
@@ -26,6 +29,7 @@ from vision_msgs.msg import Detection2DArray, LabelInfo
 from visualization_msgs.msg import Marker, MarkerArray
 from workcell_msgs.msg import ObjectLatents
 
+from apex_tracker.config import INFERENCE_FIELDS, with_options
 from apex_tracker.pipeline import ApexPipeline, make_apex
 from workcell.constants import (
     ENCODING_COLOR,
@@ -39,7 +43,7 @@ from workcell.constants import (
     TOPIC_COLOR_INFO,
     ns_topic,
 )
-from workcell.errors import InputError
+from workcell.errors import ConfigError, InputError
 from workcell.numerics import bf16_autocast
 from workcell.records import CameraModel, RGBDFrame, SceneEstimate
 from workcell.ros.conversions import (
@@ -106,6 +110,7 @@ class ApexNode(Node):
         self.stats.set_value("pipeline", "apex")
         ckpt = self.get_parameter("checkpoint").value
         self.pipeline = pipeline if pipeline is not None else make_apex(ckpt or None, threads=int(self.get_parameter("threads").value))
+        self._declare_inference_options()
         # what the model's convolutions compute in: bf16 only where this CPU runs it natively (workcell.numerics)
         self.stats.set_value("arithmetic", "bf16" if bf16_autocast(self.pipeline.cfg.bf16, "cpu") else "fp32")
         self.time_jump_ns = int(float(self.get_parameter("time_jump_s").value) * 1e9)
@@ -133,7 +138,25 @@ class ApexNode(Node):
         self.get_logger().info(f"apex_tracker: {color_topic} [{describe_qos(qos)}] -> {ns}/*")
 
     # --- parameters / services ------------------------------------------------------------------
+    def _declare_inference_options(self) -> None:
+        """One parameter per inference option, its default the checkpoint's value; the values given at start
+        (``-p``, a parameter file) are applied together (ConfigError on a value the config refuses)."""
+        cfg = self.pipeline.cfg
+        for key in INFERENCE_FIELDS:
+            self.declare_parameter(key, getattr(cfg, key), ParameterDescriptor(
+                description=f"APEX inference option {key} (apex_tracker.config.ApexConfig); default: the checkpoint's",
+                dynamic_typing=True))
+        self.pipeline.configure(**{k: self.get_parameter(k).value for k in INFERENCE_FIELDS})
+        self._options_live = True  # from now on a parameter change reconfigures the pipeline
+
     def _on_params(self, params) -> SetParametersResult:  # noqa: ANN001
+        options = {p.name: p.value for p in params if p.name in INFERENCE_FIELDS}
+        live = bool(options) and getattr(self, "_options_live", False)
+        if live:
+            try:
+                with_options(self.pipeline.cfg, options)  # checked here, applied below once the whole change passes
+            except ConfigError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
         for p in params:
             if p.name == "threads" and int(p.value) < 1:
                 return SetParametersResult(successful=False, reason="threads must be >= 1")
@@ -143,6 +166,10 @@ class ApexNode(Node):
                 self.time_jump_ns = int(float(p.value) * 1e9)
             if p.name in ("checkpoint", "color_topic", "camera_info_topic", "namespace") and hasattr(self, "pipeline"):
                 return SetParametersResult(successful=False, reason=f"{p.name} is read-only after start")
+        if live:
+            with self._model_lock:  # not while the worker runs a frame
+                self.pipeline.configure(**options)
+            self.get_logger().info(f"inference options set: {options}")
         return SetParametersResult(successful=True)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

@@ -1,15 +1,16 @@
 """The APEX perception pipeline: RGBDFrame in, SceneEstimate out, recurrent state kept between calls.
 
-``make_apex(checkpoint=...)`` is registered as pipeline "apex" in workcell.pipelines. The colour
-image is resized to the model's resolution (area averaging), APEX runs one recurrent step, and the
-argmax instance mask (at the model's resolution, or at ``readout_size`` when the checkpoint sets it)
-is resized back (nearest) to the input size. Labels in the mask are track ids
-(stable over time, until ``reset()``); the robot arm, when APEX segments it, appears as one or more
-tracks like any object (APEX does not know which component is the arm). With ``merge_colour`` set in the
-checkpoint (the shipped model since session 18), touching segments of one colour are published as one, under the
-id the group had in the previous frame (``merge_keep_id``) or else the older track id, and that detection's box
-covers the merged pixels; with ``merge_carry_id`` a group keeps publishing its id after the track that owned it has
-left (the detection's latent is then its representative track's z_what).
+``make_apex(checkpoint=..., **options)`` is registered as pipeline "apex" in workcell.pipelines; ``options`` are
+the inference fields of the checkpoint's config (apex_tracker.config.INFERENCE_FIELDS), applied on top of it.
+The colour image is resized to the model's resolution (area averaging), APEX runs one recurrent step, and the
+argmax instance mask (at the model's resolution, or at ``readout_size`` when the config sets it; apex_tracker.readout)
+is resized back (nearest) to the input size. Labels in the mask are track ids (stable over time, until
+``reset()``); the robot arm, when APEX segments it, appears as one or more tracks like any object (APEX does not
+know which component is the arm). With ``merge_colour`` set (the shipped model sets it), touching segments of one
+colour are published as one, under the id the group had in the previous frame (``merge_keep_id``) or else the
+older track id, and that detection's box covers the merged pixels; with ``merge_carry_id`` a group keeps
+publishing its id after the track that owned it has left (the detection's latent is then its representative
+track's z_what). The model alone, as the thesis reads it: ``readout="masks", readout_size=0, merge_colour=0``.
 """
 
 from __future__ import annotations
@@ -22,8 +23,11 @@ import torch
 import torch.nn.functional as Fn
 
 from apex_tracker.checkpoint import load_model
-from apex_tracker.model import Apex, ApexState, box_to_pixels, component_values, read_labels_published
-from workcell.errors import InputError
+from apex_tracker.config import INFERENCE_FIELDS, with_options
+from apex_tracker.ids import component_values
+from apex_tracker.model import Apex, ApexState, box_to_pixels
+from apex_tracker.readout import read_labels_published
+from workcell.errors import ConfigError, InputError
 from workcell.numerics import autocast
 from workcell.paths import REPO_ROOT, package_share  # noqa: F401 - REPO_ROOT re-exported for apex_tracker.bench
 from workcell.records import ObjectEstimate, RGBDFrame, SceneEstimate
@@ -57,6 +61,16 @@ class ApexPipeline:
         # the previous frame's {track id: published id} (merge_keep_id, merge_carry_id)
         self.published: list[dict[int, int]] | None = None
         self.frames_since_reset = 0
+
+    def configure(self, **options: object) -> None:
+        """Apply inference options (apex_tracker.config.INFERENCE_FIELDS, e.g. ``merge_colour=0``) on top of the
+        model's config; ConfigError for any other key or a bad value, and nothing changes then. A new
+        ``max_objects`` resizes the recurrent state, so the tracks restart."""
+        cfg = with_options(self.cfg, options)
+        restart = cfg.max_objects != self.cfg.max_objects
+        self.model.cfg = self.cfg = cfg
+        if restart:
+            self.reset()
 
     def reset(self) -> None:
         """Forget all tracks and the recurrent state (a new scene starts)."""
@@ -106,7 +120,7 @@ class ApexPipeline:
             tid = int(label_of[k + 1])  # the track's own id, or the id its merged group carries (merge_carry_id)
             if ids[k] <= 0 or tid <= 0 or min(tid, MAX_LABEL) not in present_labels:
                 continue
-            if self.cfg.merge_colour > 0:  # a merged segment (model.merge_segments): its box covers its pixels too
+            if self.cfg.merge_colour > 0:  # a merged segment (ids.merge_segments): its box covers its pixels too
                 boxes[k] = _cover(boxes[k], mask == min(tid, MAX_LABEL))
             objects.append(
                 ObjectEstimate(
@@ -135,6 +149,17 @@ def _cover(box: np.ndarray, seg: np.ndarray) -> np.ndarray:
     return np.array([(x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0], dtype=box.dtype)
 
 
-def make_apex(checkpoint: str | Path | None = None, threads: int | None = None, **_: object) -> ApexPipeline:
-    """The registered factory: load ``checkpoint`` (default: the shipped models/apex_cpu/model.pt)."""
-    return ApexPipeline(load_model(checkpoint or default_checkpoint()), threads=threads)
+OPTIONS = ("checkpoint", "threads", *INFERENCE_FIELDS)  # what make_apex takes
+
+
+def make_apex(checkpoint: str | Path | None = None, threads: int | None = None, **options: object) -> ApexPipeline:
+    """The registered factory: load ``checkpoint`` (default: the shipped models/apex_cpu/model.pt) and apply the
+    inference ``options`` (INFERENCE_FIELDS, e.g. ``readout="masks"``, ``merge_colour=0``) on top of its config.
+    Any other option is refused (ConfigError naming the valid ones)."""
+    unknown = sorted(set(options) - set(INFERENCE_FIELDS))
+    if unknown:
+        raise ConfigError(f"unknown apex option{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
+                          f"valid: {', '.join(OPTIONS)}")
+    pipeline = ApexPipeline(load_model(checkpoint or default_checkpoint()), threads=threads)
+    pipeline.configure(**options)
+    return pipeline

@@ -17,7 +17,7 @@ import torch
 
 from apex_tracker.checkpoint import load_model
 from apex_tracker.data import VideoFolder
-from apex_tracker.model import labels_from_output
+from apex_tracker.readout import labels_from_output
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -165,12 +165,13 @@ def run(args: argparse.Namespace) -> int:
         misfit = {k for k, v in state.items() if k in own and own[k].shape != v.shape}
         state = {k: v for k, v in state.items() if k not in misfit}
         if init_size != cfg.image_size:
-            # another resolution (session 15: a 128x128 fine-tune of 64x64 weights): every convolution and glimpse
-            # works on normalised boxes and carries over; the static background image is re-set from the training
-            # frames at the new size (as a fresh run does), and the background encoder's extra downsampling layer
-            # starts as newly built. Keep bg_mod_size at the old H/4 so that its decoder carries over too.
-            misfit.discard("background.static")
-            new_heads = (*new_heads, "background.static", "background.enc.")
+            # another resolution (e.g. a 128x128 fine-tune of 64x64 weights): every convolution and glimpse works
+            # on normalised boxes and carries over; the static background image is re-set from the training frames
+            # at the new size (as a fresh run does), and the layers that the background's encoder and decoder add
+            # or drop with the image size (its decoder's upsampling stack ends at H/4) start as newly built
+            state = {k: v for k, v in state.items() if not k.startswith("background.dec.")}
+            misfit = {k for k in misfit if k != "background.static" and not k.startswith("background.dec.")}
+            new_heads = (*new_heads, "background.static", "background.enc.", "background.dec.")
             print(f"initialising a {cfg.image_size}x{cfg.image_size} model from {init_size}x{init_size} weights")
         missing, unexpected = model.load_state_dict(state, strict=False)
         bad = sorted(misfit) + list(unexpected) + [k for k in missing if not k.startswith(new_heads)]
@@ -183,8 +184,7 @@ def run(args: argparse.Namespace) -> int:
             sub = dict(model.named_modules()).get(name)
             if sub is None or sub is model:
                 raise ConfigError(f"--reinit {name!r}: no such submodule of Apex")
-            # as a newly built model has it (the residual heads' zero init included; session 4's E3 used
-            # reset_parameters, the same distribution for its plain layers)
+            # as a newly built model has it (the residual heads' zero init included)
             sub.load_state_dict(fresh[name].state_dict())
         print(f"initialised from {args.init}" + (f", re-initialised {', '.join(args.reinit)}" if args.reinit else ""))
     else:
@@ -252,8 +252,7 @@ def run(args: argparse.Namespace) -> int:
                 print(f"rescan: {n} new training videos ({len(train_folder)} in all)")
         tau = cfg.tau_start + (cfg.tau_end - cfg.tau_start) * min(1.0, it / max(cfg.tau_anneal, 1))
         x = sample_clips(train_videos, cfg.batch_size, cfg.seq_len, rng).to(device, non_blocking=True)
-        floor = cfg.keep_floor * max(0.0, 1.0 - it / cfg.keep_floor_iters)
-        terms = model(x, tau=tau, keep_floor=floor)
+        terms = model(x, tau=tau)
         opt.zero_grad(set_to_none=True)
         terms["loss"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
