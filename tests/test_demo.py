@@ -30,9 +30,9 @@ def test_demo_runs_and_reports(tmp_path):
         assert needle in text, text[-2000:]
     res = json.loads((out / "result.json").read_text())
     assert {o["name"] for o in res["objects"]} == {"potted_meat_can", "tomato_soup_can"}
-    # the closed loop moved the objects towards the goal; full success on this episode is usual
-    # (mean 0.0 m on an idle machine) but, on a starved CPU, the geometric plan once ended 'stuck'
-    # with one object 0.04 m off: success rates are measured by `workcell bench rearrange`, not here
+    # the closed loop moved the objects towards the goal; full success on this episode is usual, but
+    # a plan can end 'stuck' with an object a few cm off (e.g. on a starved CPU): success rates are
+    # measured by `workcell bench rearrange`, not here
     assert any(o["success"] for o in res["objects"]), res
     assert res["mean_distance_m"] <= 0.1, res
     for f in ("report.md", "overview.png", "goal_color.png", "final_perception.png", "start_ground_truth.png"):
