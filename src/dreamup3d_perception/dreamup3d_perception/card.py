@@ -6,7 +6,7 @@
 Writes OUT/model.pt (config + state_dict + train_info; ``torch.load(weights_only=True)``),
 OUT/config.json and OUT/MODEL_CARD.md: data, preset, command, wall time, threads, iterations,
 the validation metrics logged during training and the held-out metrics of each ``--eval`` report
-directory (the metrics.json that ``workcell evaluate`` writes), next to the bars of the issue.
+directory (the metrics.json that ``workcell evaluate`` writes), next to the target bars (``BARS``).
 """
 
 from __future__ import annotations
