@@ -6,7 +6,7 @@
 No model: reads the ground-truth ``robot_mask`` of every ``--every``-th frame with at least 20 arm pixels (the
 evaluator's ROBOT_MIN_PIXELS) and reports the width, height and larger side of the arm's bounding box, its pixel
 count, and the share of frames where the larger side exceeds 0.3 (the shipped model's ``max_scale``) and 0.5 (the
-``cpu`` preset's) of the image side. A component's box cannot be larger than ``max_scale`` times the image side, so
+first training stage's) of the image side. A component's box cannot be larger than ``max_scale`` times the image side, so
 an arm larger than that is explained by several components: each is a false positive in the objects-only MOTA.
 """
 

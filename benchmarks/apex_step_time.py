@@ -3,14 +3,14 @@
     .venv/bin/python benchmarks/apex_step_time.py [--variants fp32,bf16,fp32_threads2,channels_last,compile] \
         [--steps 10] [--warmup 3] [--out benchmarks/results/apex_step_time]
 
-One step = forward over a clip + backward + Adam, for the shipped model's configuration (models/apex_cpu: the
-`cpu` preset with residual propagation, presence by mask mass, 8 carried slots, boxes of at most 0.3, inclusive
+One step = forward over a clip + backward + Adam, for the shipped model's configuration (models/apex_cpu, the
+`cpu` preset: residual propagation, presence by mask mass, 8 carried slots, boxes of at most 0.3, inclusive
 KL; fresh weights) at batch 4 x 5 frames of 64x64, on random frames (the cost does not depend on the pixels: the slot count is fixed). Variants:
 `fp32` and `bf16` (autocast forced on or off whatever the CPU has, `WORKCELL_BF16`), `fp32_threads2` (two torch
 threads), `channels_last` (the model's memory format), `compile` (`torch.compile` of the encoder, the glimpse
 encoders, the decoder and the background; its compile time is reported apart). Every variant but
 `fp32_threads2` uses one thread. `fp32_128` and `fp32_128_threads2`: the same configuration at the thesis's 128x128
-(feature map 32x32; session 15), with one and two threads: what a 128x128 `cpu` preset would cost. Every row also
+(feature map 32x32), with one and two threads: what a 128x128 `cpu` preset would cost. Every row also
 times inference (`Apex.infer`, batch 1, a 20-frame clip, after one warm-up clip): milliseconds per frame of the
 model alone, without the label readout (the node's frame rate is `workcell bench apex`). Writes OUT.json and OUT.md with the median over the timed steps, the CPU model
 and whether it has bf16 kernels (`workcell.numerics`). Run it on an otherwise idle machine.

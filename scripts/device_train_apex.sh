@@ -11,8 +11,9 @@
 # MINUTES of wall time (whatever still runs at DEADLINE seconds is stopped), with the training's own validation on
 # the packed val videos, and writes under $OUT (what the tool brings back: at most 8 files, two folders down) per
 # run: model.pt (stage 2's best.pt; stage1.pt where stage 2 left none) and log.jsonl (stage 1's log, then stage 2's).
-# Choosing among them is done afterwards, here, on the 40 npz val videos by a rule committed before they are scored
-# (benchmarks/apex_val_sweep.py --rule device1), with the frame-rate bar measured on this machine.
+# Compare them afterwards, here, on the npz val videos: benchmarks/compare_options.py with a candidates file whose
+# candidates name each model.pt as their checkpoint option (the shipped read is then applied to each), and the
+# frame rate measured on this machine (workcell bench apex).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -53,35 +54,39 @@ command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total,dri
 $PY -c "import torch, motmetrics, sklearn, apex_tracker.train as t; print('torch', torch.__version__, 'cuda', torch.cuda.is_available()); print('device', t.resolve_device('$DEVICE'))"
 [[ -f $DATA/train/DONE ]] || { echo "$DATA/train is not a complete pack (scripts/device_train_apex.sh --prepare)"; exit 1; }
 
-# name | stage-1 overrides (the cpu preset's recipe otherwise) | batch. Stage 2 adds the shipped fine-tune's switches.
+# name | stage-1 overrides (the shipped two-stage recipe otherwise) | batch. Stage 1 trains the cpu preset's network
+# with the thesis's propagation (STAGE1), stage 2 the cpu preset itself, fine-tuned from it; both validate with the
+# thesis's read (TRAIN_READ), as scripts/reproduce_models.sh trains the shipped model.
 RUNS=(
   "r64|--set batch_size=16"                             # the shipped architecture and recipe, 4x the batch
   "r64g8|--set batch_size=16 --set grid=8"              # discovery cells of 8 model pixels (16 at 128): the small objects next to the gripper
   "r128|--set batch_size=16 --set image_size=128"       # the thesis's resolution, the shipped architecture otherwise
 )
-STAGE2=(--set prop_residual=true --set prop_keep_by_mass=true --set max_objects=8 --set max_scale=0.3 --set inclusive_kl=true)
+TRAIN_READ=(--set pres_threshold=0.5 --set readout=masks --set readout_size=0 --set readout_local=false
+            --set merge_colour=0 --set merge_keep_id=false --set merge_carry_id=false)
+STAGE1=(--set prop_residual=false --set prop_keep_by_mass=false --set inclusive_kl=false --set max_objects=6 --set max_scale=0.5)
 TRAIN_VIDEOS=${TRAIN_VIDEOS:-800}  # the dry run reads fewer
 COMMON=(--config cpu --data "$DATA" --device "$DEVICE" --max-minutes "$MINUTES" --iterations 100000 --quiet
-        --train-videos "$TRAIN_VIDEOS" --set val_every=1500 --set threads=4)
+        --train-videos "$TRAIN_VIDEOS" --set val_every=1500 --set threads=4 "${TRAIN_READ[@]}")
 
 rm -rf "$WORK" && mkdir -p "$WORK"
 # smoke first (a few iterations of each), so that a broken run costs seconds, not the lease
 for spec in "${RUNS[@]}"; do
   name=${spec%%|*}; read -r -a over <<< "${spec#*|}"
-  $PY -m apex_tracker.train "${COMMON[@]}" "${over[@]}" --out "$WORK/smoke_$name" --iterations 3 --train-videos 8 --set val_every=3 --set val_videos=1 \
+  $PY -m apex_tracker.train "${COMMON[@]}" "${STAGE1[@]}" "${over[@]}" --out "$WORK/smoke_$name" --iterations 3 --train-videos 8 --set val_every=3 --set val_videos=1 \
     > "$WORK/smoke_$name.txt" 2>&1 || { cat "$WORK/smoke_$name.txt"; exit 1; }
 done
 first=${RUNS[0]%%|*}; read -r -a over <<< "${RUNS[0]#*|}"
-$PY -m apex_tracker.train "${COMMON[@]}" "${over[@]}" "${STAGE2[@]}" --init "$WORK/smoke_$first/best.pt" --out "$WORK/smoke2_$first" \
+$PY -m apex_tracker.train "${COMMON[@]}" "${over[@]}" --init "$WORK/smoke_$first/best.pt" --out "$WORK/smoke2_$first" \
   --iterations 3 --train-videos 8 --set val_every=3 --set val_videos=1 > "$WORK/smoke2_$first.txt" 2>&1 || { cat "$WORK/smoke2_$first.txt"; exit 1; }
 echo "smoke: all runs start (stage 2 of $first too)"
 
 left() { echo $((DEADLINE - SECONDS > 1 ? DEADLINE - SECONDS : 1)); }
 recipe() {  # name, stage-1 overrides...
   local name=$1; shift
-  timeout "$(left)" $PY -m apex_tracker.train "${COMMON[@]}" "$@" --out "$WORK/$name/stage1" > "$WORK/$name/stage1.txt" 2>&1 || true
+  timeout "$(left)" $PY -m apex_tracker.train "${COMMON[@]}" "${STAGE1[@]}" "$@" --out "$WORK/$name/stage1" > "$WORK/$name/stage1.txt" 2>&1 || true
   [[ -f $WORK/$name/stage1/best.pt ]] || { echo "$name: stage 1 left no checkpoint"; return 1; }
-  timeout "$(left)" $PY -m apex_tracker.train "${COMMON[@]}" "$@" "${STAGE2[@]}" --init "$WORK/$name/stage1/best.pt" \
+  timeout "$(left)" $PY -m apex_tracker.train "${COMMON[@]}" "$@" --init "$WORK/$name/stage1/best.pt" \
     --out "$WORK/$name/stage2" > "$WORK/$name/stage2.txt" 2>&1
 }
 pids=()

@@ -9,16 +9,15 @@
 # tabletop: 2000/200/200 scenes, about 13 min with two workers). Runs go to runs/repro_*; the result
 # is written to models/<name>_repro (the shipped models/ are not touched). DreamUp3D's wall times are
 # the --max-minutes of the shipped runs, so a busier machine gets fewer iterations in the same time.
-# APEX stops at the shipped runs' iteration counts instead (--stop-at 4890: where session 3's
-# --max-minutes stopped stage 1; 3871: stage 2's count since session 4), so with one thread and the
-# same data copy it repeats the shipped weights bit for bit and then says so; freshly generated pushing
-# data differ a little from the shipped model's copy (session 11), and so do the weights then (session
-# 13: from the first logged iteration). A slower machine takes longer than the shipped 60 + 56 min.
-# The shipped runs used bf16 autocast on a CPU with native bf16; on one without it (session 14: an AMD EPYC,
-# AVX2 only) training runs in fp32 (workcell.numerics), an APEX step takes about 1.0 s on one thread instead of
-# 0.58 s (0.69 s on two; benchmarks/results/apex_step_time.md), so
-# about 1.7x as long, and the weights differ (other arithmetic). Session 19's Intel Xeon (AVX-512, no bf16
-# instructions): 1.02 s per step on one thread, 0.71 s on two (benchmarks/results/apex_step_time_session19.md).
+# APEX stops at the shipped runs' iteration counts instead (--stop-at 4890 for stage 1, 3871 for stage 2),
+# so with one thread and the same data copy it repeats the shipped weights bit for bit and then says so;
+# freshly generated pushing data differ a little from the shipped model's copy, and so do the weights then.
+# A slower machine takes longer than the shipped 60 + 56 min. The shipped runs used bf16 autocast on a CPU
+# with native bf16; on one without it (e.g. an AMD EPYC, AVX2 only) training runs in fp32 (workcell.numerics),
+# an APEX step takes about 1.0 s on one thread instead of 0.58 s (0.69 s on two;
+# benchmarks/results/apex_step_time.md), so about 1.7x as long, and the weights differ (other arithmetic).
+# An Intel Xeon with AVX-512 and no bf16 instructions: 1.02 s per step on one thread, 0.71 s on two
+# (benchmarks/results/apex_step_time_xeon.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 usage() { sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; }
@@ -36,14 +35,20 @@ case "$1" in
       s=${split%%:*} n=${split##*:}
       [[ -f data/pushing/$s/DONE ]] || $WC dataset generate pushing --out data/pushing --split "$s" --scenes "$n" --workers 1
     done
-    # stage 1: the cpu preset (session 3's shipped model)
-    $WC train apex --config cpu --data data/pushing --out runs/repro_apex_stage1 --threads 1 --stop-at 4890 --resume
-    # stage 2 (session 10): residual propagation, propagated presence by mask mass, boxes of at most 0.3 of the
-    # image side, 8 carried slots and the thesis's inclusive KL, fine-tuned from stage 1
+    # both stages train and validate with the thesis's read (presence threshold 0.5, the mixing weights' argmax at
+    # the model's resolution, no merges); the shipped read is written into the checkpoint afterwards (OPTS)
+    TRAIN_READ=(--set pres_threshold=0.5 --set readout=masks --set readout_size=0 --set readout_local=false
+                --set merge_colour=0 --set merge_keep_id=false --set merge_carry_id=false)
+    # stage 1: the cpu preset's network with the thesis's propagation (learned presence, shared what-head,
+    # exclusive KL), 6 carried slots and boxes of at most half the image side, from scratch
+    $WC train apex --config cpu --data data/pushing --out runs/repro_apex_stage1 --threads 1 --stop-at 4890 --resume \
+      "${TRAIN_READ[@]}" --set prop_residual=false --set prop_keep_by_mass=false --set inclusive_kl=false \
+      --set max_objects=6 --set max_scale=0.5
+    # stage 2: the cpu preset (residual propagation, propagated presence by mask mass, boxes of at most 0.3 of
+    # the image side, 8 carried slots, the thesis's inclusive KL), fine-tuned from stage 1
     $WC train apex --config cpu --data data/pushing --out runs/repro_apex_stage2 --init runs/repro_apex_stage1/best.pt \
-      --set prop_residual=true --set prop_keep_by_mass=true --set max_objects=8 --set max_scale=0.3 \
-      --set inclusive_kl=true --threads 1 --stop-at 3871
-    # the inference options chosen on val in sessions 5, 8, 10, 18 and 20 (benchmarks/apex_val_sweep.py); weights unchanged
+      "${TRAIN_READ[@]}" --threads 1 --stop-at 3871
+    # the cpu preset's inference options (the shipped read); the weights are not touched
     OPTS=(--set pres_threshold=0.7 --set readout=posterior --set readout_size=128 --set readout_local=true
           --set merge_colour=0.2 --set merge_min_border=4 --set merge_keep_id=true --set merge_carry_id=true)
     $PY -m apex_tracker.evaluate --checkpoint runs/repro_apex_stage2/best.pt --data data/pushing --split test \

@@ -1,5 +1,5 @@
-"""The APEX diagnostics in benchmarks/: the resolution ceiling, the per-object error counts and the val-sweep rules, on small synthetic
-ground truth (no model, no dataset)."""
+"""The APEX diagnostics in benchmarks/: the resolution ceiling, the per-object error counts, the arm's extent, the
+step time and the kinds of ID switches, on small synthetic ground truth (no dataset)."""
 
 from __future__ import annotations
 
@@ -93,27 +93,6 @@ def test_arm_extent_measures_the_arm_box(tmp_path):
     assert res["width_median"] == 2.0 and res["height_median"] == 12.0 and res["pixels_median"] == 24.0
     assert res["share_larger_than_0.3"] == 1.0 and res["share_larger_than_0.5"] == 1.0  # 12 > 4.8 and > 8
     assert "| 1 | 1 | 16 |" in out.with_suffix(".md").read_text()
-
-
-def test_val_sweep_rules_name_known_settings_and_ask_for_the_margin():
-    mod = _module("apex_val_sweep")
-    for name, rule in mod.RULES.items():
-        assert rule.kind in ("checkpoints", "settings", "sweep"), name
-        assert all(n in mod.SETTINGS for n in rule.settings), name
-    base = {"ari_fg": 0.5, "msc_fg": 0.5, "ari": 0.8, "mot_mota": -200.0, "robot_segmented_rate": 1.0, "mot_id_switches_per_video": 0.4}
-    small = {**base, "ari_fg": 0.52}  # +0.0067 in the score: below the 0.01 margin
-    big = {**base, "ari_fg": 0.54}  # +0.0133
-    worse_mota = {**big, "mot_mota": -206.0}  # more than 5 lower
-    choose = mod.RULES["session13"].choose
-    assert choose({"shipped:as_is": base, "new:shipped_read": small}) == "shipped:as_is"
-    assert choose({"shipped:as_is": base, "new:shipped_read": big}) == "new:shipped_read"
-    assert choose({"shipped:as_is": base, "new:shipped_read": worse_mota}) == "shipped:as_is"
-    assert "**new:shipped_read**" in mod.RULES["session13"].text("session13", "new:shipped_read")
-    keep = mod.RULES["session18c"].choose  # ids only: fewer switches, nothing else lost
-    fewer = {**base, "mot_id_switches_per_video": 0.3, "mot_mota": -199.0}
-    assert keep({"as_is": base, "merge0.2_keep_id": fewer}) == "merge0.2_keep_id"
-    assert keep({"as_is": base, "merge0.2_keep_id": {**fewer, "mot_mota": -201.0}}) == "as_is"
-    assert keep({"as_is": base, "merge0.2_keep_id": {**fewer, "mot_id_switches_per_video": 0.4}}) == "as_is"
 
 
 def test_step_time_writes_each_variant_and_restores_the_bf16_mode(tmp_path, monkeypatch):

@@ -139,6 +139,5 @@ def test_node_tracks_a_pushed_object_over_dds() -> None:
             ex.shutdown()
             node.destroy_node()
             rclpy.shutdown(context=context)
-    # the pushed object keeps one non-zero track id over the episode (until session 8 an XFAIL: the shipped
-    # checkpoints segmented it as background, then under three ids; the session-9 one keeps one id in 11 of 12 frames)
+    # the pushed object keeps one non-zero track id over the episode
     assert tracked, f"the pushed object does not keep one non-zero track id: labels {labels}"

@@ -2,7 +2,7 @@
 
 Writes OUT/model.pt (config + state_dict only, loadable with weights_only=True), OUT/config.json and
 OUT/MODEL_CARD.md (data, preset, command, wall time, threads, iterations, validation and held-out
-test metrics and the bars of issue 7, taken from the run's checkpoints, the dataset's meta.json, the
+test metrics and the project's bars, taken from the run's checkpoints, the dataset's meta.json, the
 given evaluation JSON files and the bench JSON; nothing typed in by hand but --command and --notes).
 """
 
@@ -54,7 +54,7 @@ def _table(rows: dict[str, dict]) -> list[str]:
 
 
 def _bars(test: dict | None, fps: dict | None) -> list[str]:
-    """The bars of issue 7 on the held-out test split, each met / NOT met."""
+    """The project's bars on the held-out test split, each met / NOT met."""
     out = ["| bar | measured | |", "|---|---|---|"]
     for k, label, bar in KEYS:
         if bar is None:
@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--notes", default="", help="a paragraph of notes for the card")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help=f"inference options written into the shipped config ({', '.join(INFERENCE_FIELDS)}), "
-                        "e.g. the ones chosen on val by benchmarks/apex_val_sweep.py")
+                        "e.g. the cpu preset's (compare them on val with benchmarks/compare_options.py)")
     args = p.parse_args(argv)
     best = torch.load(args.run / "best.pt", map_location="cpu", weights_only=True)
     last = torch.load(args.run / "last.pt", map_location="cpu", weights_only=True)
@@ -149,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     lines += _table(rows)
     lines += ["", "Definitions: docs/apex.md. Thesis APEX: Table 4.1/4.2 (P2D, 128x128, 4e4 iterations, batch 4, "
               "on a GPU; mean of 4 seeds; its ID switches are 0.2 %, not per video). MOT figures are percentages.", "",
-              f"## Bars of issue 7 (held-out `{args.test}` split)", ""]
+              f"## Bars (held-out `{args.test}` split)", ""]
     lines += _bars(test, fps)
     lines += [""]
     if args.notes:

@@ -180,7 +180,7 @@ class ApexConfig:
     def from_dict(d: dict[str, Any]) -> ApexConfig:
         """A stored config (a checkpoint's, config.json) -> ApexConfig. A field it lacks takes the value in
         ABSENT (the switch off, as the code that wrote it behaved), not the code's default; a field this code
-        no longer has is accepted at its value in DROPPED (it changes nothing) and refused at any other."""
+        does not have is accepted at its value in DROPPED (it changes nothing) and refused at any other."""
         known = {f.name for f in fields(ApexConfig)}
         d = dict(d)
         for k in sorted(set(d) & set(DROPPED)):

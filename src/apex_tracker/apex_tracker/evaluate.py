@@ -172,12 +172,12 @@ MD_ROWS = [
 
 
 def _write_md(scores: dict, args, argv) -> None:  # noqa: ANN001
-    """A Markdown table beside the JSON (same name, .md), with the bars of issue 7 and the thesis's APEX."""
+    """A Markdown table beside the JSON (same name, .md), with the project's bars and the thesis's APEX."""
     import sys
 
     md = [f"# APEX on pushing/{args.split} ({int(scores['videos'])} videos, {int(scores['frames'])} frames)", "",
           f"Command: `python -m apex_tracker.evaluate {' '.join(argv if argv is not None else sys.argv[1:])}`", "",
-          "| metric | measured | bar (issue 7) | thesis APEX (Table 4.1/4.2) |", "|---|---|---|---|"]
+          "| metric | measured | bar | thesis APEX (Table 4.1/4.2) |", "|---|---|---|---|"]
     for k, label, bar, thesis in MD_ROWS:
         v = scores.get(k, float("nan"))
         md.append(f"| {label} | {v:.3f} | {bar} | {'' if thesis is None else thesis} |")
