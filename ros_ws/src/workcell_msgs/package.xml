@@ -15,6 +15,8 @@
   <depend>geometry_msgs</depend>
   <depend>builtin_interfaces</depend>
   <depend>action_msgs</depend>
+  <depend>sensor_msgs</depend>
+  <depend>shape_msgs</depend>
   <depend>vision_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>

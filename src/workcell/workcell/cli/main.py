@@ -49,9 +49,11 @@ COMMANDS: dict[str, tuple[object, str]] = {
         {
             "dreamup3d": ("dreamup3d_perception.train", "train the DreamUp3D / ObPose model"),
             "apex": ("apex_tracker.train", "train the APEX tracker"),
+            "tool_synthesis": ("tool_synthesis.train", "train the tool-synthesis model (thesis ch. 3): task-driven and task-unaware"),
         },
         "train a model from a named preset",
     ),
+    "imagine": ("tool_synthesis.cli_imagine", "imagine a tool for a reaching-task image: its mesh (.obj, .ply) and the morph (PNG)"),
     "render": ("dreamup3d_perception.render_cli", "render an inferred scene from a novel viewpoint (RGB + depth)"),
     "bench": (
         {
@@ -61,6 +63,7 @@ COMMANDS: dict[str, tuple[object, str]] = {
             "dreamup3d": ("dreamup3d_perception.bench", "DreamUp3D latency"),
             "apex": ("apex_tracker.bench", "APEX frame rate"),
             "rearrange": ("rearrange_planner.bench", "rearrangement task benchmark (thesis Table 4.4)"),
+            "tool_synthesis": ("tool_synthesis.bench", "tool selection and tool imagination (thesis Table 3.1)"),
             "transport": ("workcell.ros.bench_transport", "640x480 RGB-D latency/loss between two processes: shared-memory profile vs DDS defaults"),
         },
         "benchmarks that write their figures to a file",
@@ -78,6 +81,14 @@ def _usage(table: dict[str, tuple[object, str]], prog: str) -> str:
     return "\n".join(lines)
 
 
+def _dataset_kind(kind: str) -> str | None:
+    """The generate-command module a package registers for dataset ``kind`` (setup.py entry point
+    ``workcell.dataset_kinds``: ``KIND = module``), or None (the simulator's kinds)."""
+    from importlib.metadata import entry_points
+
+    return next((ep.value for ep in entry_points(group="workcell.dataset_kinds") if ep.name == kind), None)
+
+
 def dispatch(argv: list[str], table: dict[str, tuple[object, str]], prog: str) -> int:
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(_usage(table, prog))
@@ -88,6 +99,8 @@ def dispatch(argv: list[str], table: dict[str, tuple[object, str]], prog: str) -
         print(_usage(table, prog), file=sys.stderr)
         return 2
     target, help_ = table[name]
+    if table is COMMANDS["dataset"][0] and name == "generate" and rest and (kind := _dataset_kind(rest[0])):
+        target = kind  # a dataset kind another package generates (entry-point group workcell.dataset_kinds)
     if isinstance(target, dict):
         return dispatch(rest, target, f"{prog} {name}")
     try:
