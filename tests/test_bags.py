@@ -391,7 +391,8 @@ def test_reader_opens_a_bag_written_by_rosbags(tmp_path: Path) -> None:
 
 def test_replay_of_a_real_realsense_frame(tmp_path: Path, shared_dir: Path) -> None:
     """A real D435 frame (GraspNet-1Billion, research use) in a bag with realsense-ros topic
-    names and no TF: the replay runs, with outputs in the camera frame."""
+    names, the aligned stream's camera_info only (as realsense-ros publishes it with align_depth)
+    and no TF: the replay runs with its default topics, with outputs in the camera frame."""
     import scipy.io as sio
     from PIL import Image as PILImage
     from vision_msgs.msg import Detection3DArray
@@ -412,7 +413,7 @@ def test_replay_of_a_real_realsense_frame(tmp_path: Path, shared_dir: Path) -> N
     with BagWriter(bag) as w:
         for topic, msg in ((TOPIC_COLOR_IMAGE, numpy_to_image(rgb, "rgb8", t, frame_id)),
                            (TOPIC_DEPTH_IMAGE, numpy_to_image(depth, "16UC1", t, frame_id)),
-                           (TOPIC_COLOR_INFO, camera_model_to_info(cam, t))):
+                           (TOPIC_DEPTH_INFO, camera_model_to_info(cam, t))):
             w.add_topic(TopicInfo(topic, TYPES[topic], [sensor_qos_dict()]))
             w.write(topic, serialize_message(msg), t)
     out = tmp_path / "out"

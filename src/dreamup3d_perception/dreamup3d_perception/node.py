@@ -35,8 +35,8 @@ from workcell.constants import (
     REL_MARKERS,
     TOPIC_COLOR_IMAGE,
     TOPIC_DEPTH_IMAGE,
-    TOPIC_DEPTH_INFO,
     TOPIC_PERCEPTION_OBJECTS,
+    TOPIC_RGBD_INFO,
     TOPIC_TF,
     ns_topic,
 )
@@ -78,7 +78,7 @@ class PerceptionNode(Node):
         self.declare_parameter("camera_frame", "", P(description="optical frame override (empty = the image header's)"))
         self.declare_parameter("color_topic", TOPIC_COLOR_IMAGE, P(description="colour image (rgb8)"))
         self.declare_parameter("depth_topic", TOPIC_DEPTH_IMAGE, P(description="aligned depth (16UC1 mm)"))
-        self.declare_parameter("camera_info_topic", TOPIC_DEPTH_INFO, P(description="aligned-depth camera_info"))
+        self.declare_parameter("camera_info_topic", TOPIC_RGBD_INFO, P(description="aligned-depth camera_info"))
         self.declare_parameter("namespace", NS_PERCEPTION, P(description="output namespace"))
         self.declare_parameter("input_reliable", False, P(description="subscribe the camera reliable (default best effort = sensor QoS)"))
         self.declare_parameter("publish_tf", True, P(description="publish object_<id> frames on /tf"))

@@ -64,7 +64,7 @@ class CameraFrames:
                                  callback_group=callback_group)
         node.create_subscription(Image, C.TOPIC_DEPTH_IMAGE, lambda m: self.sync.add_msg(1, m), q,
                                  callback_group=callback_group)
-        node.create_subscription(CameraInfo, C.TOPIC_COLOR_INFO, self._on_info, q, callback_group=callback_group)
+        node.create_subscription(CameraInfo, C.TOPIC_RGBD_INFO, self._on_info, q, callback_group=callback_group)
 
     def _on_pair(self, color: Image, depth: Image) -> None:
         # the sync pairs under its lock: the subscriptions can run in parallel threads (a

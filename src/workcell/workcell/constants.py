@@ -19,6 +19,11 @@ TOPIC_COLOR_IMAGE = "/camera/camera/color/image_raw"
 TOPIC_COLOR_INFO = "/camera/camera/color/camera_info"
 TOPIC_DEPTH_IMAGE = "/camera/camera/aligned_depth_to_color/image_raw"
 TOPIC_DEPTH_INFO = "/camera/camera/aligned_depth_to_color/camera_info"
+# The camera_info every RGB-D consumer reads by default (the dreamup3d_perception node, the planner, `workcell
+# replay`, frames from bags): the aligned depth's, whose intrinsics are the colour image's. realsense-ros publishes
+# it with the aligned stream (align_depth.enable:=true), the simulator always. Colour-only consumers (the APEX
+# node) read TOPIC_COLOR_INFO, which a colour stream always has.
+TOPIC_RGBD_INFO = TOPIC_DEPTH_INFO
 TOPIC_JOINT_STATES = "/joint_states"
 
 # --- TF -------------------------------------------------------------------------------

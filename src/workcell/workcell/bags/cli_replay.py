@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 
 from workcell.bags.replay import ReplayConfig, replay
-from workcell.constants import TOPIC_COLOR_IMAGE, TOPIC_COLOR_INFO, TOPIC_DEPTH_IMAGE
+from workcell.constants import TOPIC_COLOR_IMAGE, TOPIC_DEPTH_IMAGE, TOPIC_RGBD_INFO
 from workcell.errors import ConfigError
 
 
@@ -40,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="pipeline option (repeatable)")
     parser.add_argument("--color-topic", default=TOPIC_COLOR_IMAGE)
     parser.add_argument("--depth-topic", default=TOPIC_DEPTH_IMAGE)
-    parser.add_argument("--info-topic", default=TOPIC_COLOR_INFO)
+    parser.add_argument("--info-topic", default=TOPIC_RGBD_INFO, help="camera_info (default: the aligned depth's, as the nodes read)")
     parser.add_argument("--namespace", default="", help="output namespace (default /perception, /apex for apex)")
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: all)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output bag")

@@ -21,8 +21,8 @@ from workcell.bags.reader import BagMessage, BagReader
 from workcell.constants import (
     FRAME_WORLD,
     TOPIC_COLOR_IMAGE,
-    TOPIC_COLOR_INFO,
     TOPIC_DEPTH_IMAGE,
+    TOPIC_RGBD_INFO,
     TOPIC_TF,
     TOPIC_TF_STATIC,
 )
@@ -38,7 +38,7 @@ class FrameConfig:
 
     color_topic: str = TOPIC_COLOR_IMAGE
     depth_topic: str = TOPIC_DEPTH_IMAGE
-    info_topic: str = TOPIC_COLOR_INFO
+    info_topic: str = TOPIC_RGBD_INFO
     world_frame: str = FRAME_WORLD
     max_stamp_skew_ns: int = 0
     """Colour and depth must carry the same stamp (the contract); raise for other bags."""

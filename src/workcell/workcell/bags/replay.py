@@ -1,7 +1,7 @@
 """Offline replay: run a perception pipeline over a bag's frames, in-process, without DDS.
 
-Reads colour, aligned depth and colour camera_info (realsense-ros topic names from
-workcell.constants, so bags from a real RealSense work too) and TF (``world`` ->
+Reads colour, aligned depth and the aligned depth's camera_info (realsense-ros topic names from
+workcell.constants, the same defaults as the nodes, so bags from a real RealSense work too) and TF (``world`` ->
 camera optical frame composed from /tf_static and /tf), pairs colour and depth by
 header stamp, builds RGBDFrames, runs ``workcell.pipelines.make_pipeline(name)`` and
 writes a new bag: every original message (bytes and log times unchanged) plus the
@@ -48,9 +48,9 @@ from workcell.constants import (
     REL_MARKERS,
     TOPIC_APEX_DETECTIONS,
     TOPIC_COLOR_IMAGE,
-    TOPIC_COLOR_INFO,
     TOPIC_DEPTH_IMAGE,
     TOPIC_PERCEPTION_OBJECTS,
+    TOPIC_RGBD_INFO,
     TOPIC_TF,
     ns_topic,
 )
@@ -72,7 +72,7 @@ class ReplayConfig:
     pipeline_options: dict[str, Any] = field(default_factory=dict)
     color_topic: str = TOPIC_COLOR_IMAGE
     depth_topic: str = TOPIC_DEPTH_IMAGE
-    info_topic: str = TOPIC_COLOR_INFO
+    info_topic: str = TOPIC_RGBD_INFO
     world_frame: str = FRAME_WORLD
     namespace: str = ""
     """Output namespace; default /apex for apex, /perception otherwise."""

@@ -12,7 +12,7 @@ evicted once more than ``queue_size`` are waiting on an input, and counted in ``
     self.sync = subscribe_synchronized(
         self,
         [(Image, TOPIC_COLOR_IMAGE, sensor_qos()), (Image, TOPIC_DEPTH_IMAGE, sensor_qos()),
-         (CameraInfo, TOPIC_COLOR_INFO, sensor_qos())],
+         (CameraInfo, TOPIC_RGBD_INFO, sensor_qos())],
         self.on_rgbd,            # on_rgbd(color, depth, info)
         queue_size=10,
     )
