@@ -5,19 +5,18 @@ A config's ``bf16`` flag (APEX's ``ApexConfig.bf16``, DreamUp3D's ``TrainConfig.
 
 - CUDA: when the GPU supports bf16 (``torch.cuda.is_bf16_supported``).
 - CPU: when oneDNN has bf16 kernels for it (``torch.ops.mkldnn._is_mkldnn_bf16_supported``: AVX-512 or newer)
-  AND the CPU has bf16 instructions (AVX512-BF16 or AMX in /proc/cpuinfo's flags; since session 18: on an Intel Xeon
+  AND the CPU has bf16 instructions (AVX512-BF16 or AMX in /proc/cpuinfo's flags; on an Intel Xeon
   with AVX-512 but neither, oneDNN emulates bf16 and the APEX model step took 35-39 ms against 23-24 ms in fp32,
   benchmarks/results/apex_fps_session18/shipped_*).
   "Native" below means this check.
   On a CPU without them (measured on an AMD EPYC with AVX2 only, torch 2.13.0, one thread) bf16 autocast is
   emulated and about 9x slower than fp32: an APEX training step took 9.1 s against 0.97 s in fp32
-  (benchmarks/apex_step_time.py), and the tracker ran at 3.3 frames per second against the 31 of session 10's
-  machine, where bf16 ran at full speed. There fp32 is used instead.
+  (benchmarks/apex_step_time.py), and the tracker ran at 3.3 frames per second against 31 on a machine
+  where bf16 runs at full speed. There fp32 is used instead.
 
 The environment variable ``WORKCELL_BF16`` overrides the check: ``auto`` (the default) as above, ``on`` honours
-the request on any device (emulated bf16 where it is not native: how the shipped APEX model was read before
-session 14 on every CPU), ``off`` runs fp32 everywhere. The answer is cached per device type: it depends on the
-machine and the environment at the first call, not on the call.
+the request on any device (emulated bf16 where it is not native), ``off`` runs fp32 everywhere. The answer is
+cached per device type: it depends on the machine and the environment at the first call, not on the call.
 """
 
 from __future__ import annotations
@@ -54,7 +53,7 @@ def native_bf16(device_type: str) -> bool:
             return False
         flags = cpu_flags()
         # oneDNN also says yes on AVX-512 without bf16 instructions, where it emulates them: slower than fp32
-        # (session 18, an Intel Xeon with AVX-512 but no AVX512-BF16: the APEX model step 35-39 ms in bf16, 23-24 in fp32)
+        # (an Intel Xeon with AVX-512 but no AVX512-BF16: the APEX model step 35-39 ms in bf16, 23-24 in fp32)
         return kernels and (flags is None or bool(flags & NATIVE_BF16_FLAGS))
     return False
 

@@ -162,7 +162,7 @@ class Panda:
 
 def low_poly_urdf(directory) -> str:
     """Write a copy of panda.urdf whose visual meshes are its collision meshes (3.5k instead
-    of 115k triangles: 6-13 ms less CPU per moving 640x480 frame on llvmpipe in session 5's measurements), return its path."""
+    of 115k triangles: 6-13 ms less CPU per moving 640x480 frame on llvmpipe, measured), return its path."""
     from pathlib import Path
 
     import pybullet_data
