@@ -16,7 +16,7 @@ options:
 
 examples:
   workcell run workcell probe_talker --ros-args -r __node:=talker -p rate_hz:=5.0
-  workcell run sim_bridge sim_bridge --ros-args --params-file ros_ws/config/sim.yaml
+  workcell run sim_bridge sim_bridge --ros-args --params-file ros_ws/config/sim_bridge.yaml
 """
 
 from __future__ import annotations

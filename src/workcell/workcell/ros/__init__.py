@@ -9,6 +9,8 @@
   described, read-only ROS parameters (int accepted for float; one-line ConfigError otherwise).
 - ``sync``: pair colour / depth / camera_info by stamp (message_filters is not in the wheels).
 - ``runner``: ``spin_node``, the ``main()`` of every node (clean Ctrl-C/SIGTERM, one-line errors).
+- ``latest_frame``: ``LatestFrameWorker``, the perception nodes' worker thread: the model runs on the newest
+  frame only; frames replaced while it is busy are counted as drops, bad frames as rejections.
 - ``bench_transport``: ``workcell bench transport`` (640x480 RGB-D latency, SHM vs defaults).
 - ``tf_buffer``: a small TF buffer (tf2_ros is not in the wheels) fed from /tf and /tf_static;
   ``lookup(target, source, stamp_ns)`` composes the frame tree.
