@@ -7,7 +7,7 @@ statement and no ``importlib.import_module`` / ``__import__`` call names a compo
 only through the two name registries, which import a module when its entry is used: ``COMMANDS`` of
 workcell/cli/main.py (subcommands such as ``dataset generate`` in sim_bridge) and ``PIPELINES`` of
 workcell/pipelines.py (perception models); and through entry points the components declare in their
-setup.py (group ``workcell.object_symmetry``, read by bag evaluation).
+setup.py (``workcell.object_symmetry``, read by bag evaluation; ``workcell.dataset_kinds``, read by the command).
 """
 
 from __future__ import annotations
