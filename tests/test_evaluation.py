@@ -142,6 +142,72 @@ def test_matching_on_pairs(tmp_path):
     assert 0.0 <= m["accuracy_cosine_pct"] <= 100.0 and m["n_objects"] > 0
 
 
+def test_matching_counts_a_detection_of_no_object_against_the_accuracy(tmp_path):
+    """Every detection takes part: a spurious detection whose latent is the nearest to an object's takes
+    its match, the object counts as a miss, and the detection is counted as unmatched."""
+    write_synthetic_dataset(tmp_path, "pairs", n=3, res=64)
+    ds = load_split(tmp_path, "test")
+    lookup, _ = _oracle_for(ds, "pairs")
+    samples = list(ds)
+
+    class SpuriousInB(Oracle):
+        def process(self, frame):
+            mask, objects, latents = self.sample_for(frame)
+            mask = mask.astype(np.uint16).copy()
+            est = [
+                ObjectEstimate(id=o.name, mask_id=o.mask_id, score=1.0, latent=lat) for o, lat in zip(objects, latents)
+            ]
+            if any(np.array_equal(x["b_depth"][0], frame.depth) for x in samples):  # scene B: a detection on the table
+                free = np.argwhere(mask == 0)[:9]
+                mask[free[:, 0], free[:, 1]] = 999
+                # the spurious detection carries the first object's latent, the object itself a far one
+                est.append(ObjectEstimate(id="ghost", mask_id=999, score=1.0, latent=est[0].latent.copy()))
+                est[0] = ObjectEstimate(id=est[0].id, mask_id=est[0].mask_id, score=1.0, latent=-est[0].latent)
+            return SceneEstimate(frame.stamp_ns, mask, est)
+
+    r = evaluate_pairs(ds, SpuriousInB(lookup), EvalOptions(progress=False))
+    m = r.metrics["matching"]
+    n_pairs = len(ds)
+    assert m["unmatched_detections"] == n_pairs  # one ghost per scene B
+    assert m["n_detections"] == 2 * m["n_objects"] + n_pairs
+    # the first object of each pair is matched to the ghost: a miss
+    assert m["accuracy_cosine_pct"] == pytest.approx(100.0 * (m["n_objects"] - n_pairs) / m["n_objects"])
+
+
+def test_tabletop_scores_box_variants_and_the_model_surface_apart_from_observed_points(tabletop_dir):
+    ds = load_split(tabletop_dir, "test")
+    lookup, _ = _oracle_for(ds, "tabletop")
+
+    class ShiftedBoxes(Oracle):
+        """Boxes 5 cm off; surface points 2 cm off; the true points returned as 'observed'."""
+
+        def process(self, frame):
+            mask, objects, points = self.sample_for(frame)
+            est = []
+            for k, o in enumerate(objects):
+                pose = type(o.pose)(o.pose.position + np.array([0.05, 0.0, 0.0]), o.pose.quaternion)
+                est.append(
+                    ObjectEstimate(
+                        id=o.name,
+                        mask_id=o.mask_id,
+                        score=1.0,
+                        pose=pose,
+                        size=o.size,
+                        points=points[k] + np.array([0.0, 0.0, 0.02]),
+                    )
+                )
+            observed = np.concatenate(points)
+            return SceneEstimate(frame.stamp_ns, mask.astype(np.uint16), est, extras={"observed_points": observed})
+
+    opts = EvalOptions(progress=False, figures=0, box_variants={"thesis_box": Oracle(lookup)})
+    r = evaluate_tabletop(ds, ShiftedBoxes(lookup), opts)
+    pose, rec = r.metrics["pose"], r.metrics["reconstruction"]
+    assert pose["mean_iou"] < 0.9 and pose["thesis_box"]["mean_iou"] == pytest.approx(1.0, abs=1e-6)
+    assert pose["thesis_box"]["acc@0.7"] == pytest.approx(1.0)
+    assert 0.005 < rec["gt_to_recon_mean_m"]["mean"] <= 0.02 + 1e-6  # the model's own (shifted) surface
+    assert rec["with_observed_points"]["gt_to_recon_mean_m"]["mean"] == pytest.approx(0.0)
+
+
 def test_thesis_tables_are_copied_faithfully():
     assert thesis.TABLE_6_3.rows["ObPose (obs. pclds only)"]["acc@0.5"] == (0.61, None)
     assert thesis.TABLE_4_2.rows["APEX"]["mota"] == (50.5, 4.0)

@@ -169,6 +169,8 @@ class DreamUp3DPipeline:
         timings["postprocess"] = time.perf_counter() - t2
         timings["total"] = time.perf_counter() - t0
         extras = {"T_world_table": mi.T_world_table}
+        if self.cfg.reconstruct:
+            extras["observed_points"] = self.observed_points(out, mi, [s for s, _ in slots])
         return SceneEstimate(stamp_ns=frame.stamp_ns, instance_mask=mask, objects=objects, timings=timings, extras=extras)
 
     def _fill_holes(self, lab: np.ndarray, depth: np.ndarray) -> np.ndarray:
@@ -187,15 +189,14 @@ class DreamUp3DPipeline:
 
     @torch.no_grad()
     def reconstruct(self, out: dict[str, Any], mi: ModelInput) -> dict[int, np.ndarray]:
-        """Occupied voxels (phi > recon_occupancy_threshold) of each object-GRAF in its box (x1.3), plus its observed
-        points, in world."""
+        """The model's predicted surface of each slot: the occupied voxels (phi > recon_occupancy_threshold) of its
+        object-GRAF in its box (x1.3), in world. The observed points are not part of it (``observed_points``)."""
         m, ob = self.model, self.model.cfg.object
         poses = out["poses"]
         n = self.cfg.recon_voxels
         g = (np.arange(n) + 0.5) / n - 0.5
         grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)  # (n^3, 3) in [-0.5, 0.5]
         res: dict[int, np.ndarray] = {}
-        labels = out["labels"][0]
         for s in range(1, m.cfg.segmentation.n_slots + 1):
             if not poses.valid[0, s - 1]:
                 continue
@@ -206,9 +207,15 @@ class DreamUp3DPipeline:
             z = out["z_t"][:, s - 1:s]
             logit, _ = m.graf(m.obj_graf, z, m._canon(qt, out["T_t"][:, s - 1:s], out["R_t"][:, s - 1:s]))
             occ = occupancy(logit[0, 0]).numpy() > ob.recon_occupancy_threshold
-            pts = np.concatenate([q[occ], mi.points[labels == s]], 0)
-            res[s] = (pts @ mi.T_world_table[:3, :3].T + mi.T_world_table[:3, 3]).astype(np.float32)
+            res[s] = (q[occ] @ mi.T_world_table[:3, :3].T + mi.T_world_table[:3, 3]).astype(np.float32)
         return res
+
+    @staticmethod
+    def observed_points(out: dict[str, Any], mi: ModelInput, slots: list[int]) -> np.ndarray:
+        """The observed foreground points of ``slots`` in world: merged with the predicted surface, they make the
+        product's object cloud (scored as a separate figure)."""
+        keep = np.isin(out["labels"][0], slots)
+        return (mi.points[keep] @ mi.T_world_table[:3, :3].T + mi.T_world_table[:3, 3]).astype(np.float32)
 
 
 def _make(mode: str, checkpoint: str | Path | None = None, n_points: int | None = None, n_slots: int | None = None,

@@ -38,6 +38,15 @@ PIPELINES: dict[str, str] = {
 }
 
 
+# name -> the options under which the pipeline's boxes are the thesis's own pose: the minimum-volume
+# box of the object's observed (and, for DreamUp3D, completed) points, with no footprint rule and the
+# rotation from all points. `workcell evaluate` scores these boxes beside the pipeline's own.
+THESIS_BOX_OPTIONS: dict[str, dict[str, Any]] = {
+    "dreamup3d": {"box_on_table": False, "box_rotation_from": "all"},
+    "obpose": {"box_on_table": False, "box_rotation_from": "all"},
+}
+
+
 def make_pipeline(name: str, **options: Any) -> Pipeline:
     """Build a registered pipeline by name."""
     if name not in PIPELINES:

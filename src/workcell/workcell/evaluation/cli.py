@@ -85,13 +85,18 @@ def run(args: argparse.Namespace) -> int:
     if (args.target / "meta.json").is_file():
         from workcell.datasets.loader import load_split
         from workcell.evaluation.dataset_eval import EVALUATORS, EvalOptions
-        from workcell.pipelines import make_pipeline
+        from workcell.pipelines import THESIS_BOX_OPTIONS, make_pipeline
 
         ds = load_split(args.target, args.split, require_done=not args.allow_incomplete, limit=args.limit)
         if ds.kind not in EVALUATORS:
             raise DatasetError(f"no evaluator for dataset kind {ds.kind!r}")
-        pipeline = make_pipeline(args.pred, **_options(args.option))
+        options = _options(args.option)
+        pipeline = make_pipeline(args.pred, **options)
         opts = EvalOptions(view=args.view, figures=args.figures, progress=not args.no_progress)
+        if ds.kind == "tabletop" and args.pred in THESIS_BOX_OPTIONS:
+            # the thesis's box from the same model and frames, scored beside the pipeline's own boxes
+            variant = {k: v for k, v in options.items() if k != "reconstruct"} | THESIS_BOX_OPTIONS[args.pred]
+            opts.box_variants["thesis_box"] = make_pipeline(args.pred, **variant)
         result = EVALUATORS[ds.kind](ds, pipeline, opts)
         info.update(
             n_items=len(ds),

@@ -3,12 +3,17 @@
 tabletop: the pipeline sees ONE view per scene (``view``, default 0, the front view), with
   ``reset()`` before every scene. Segmentation (ARI, ARI-FG, MSC, MSC-FG, background IoU) on
   that view; pose accuracy (symmetry-aware oriented-box IoU, Hungarian assignment, Table 6.3)
-  over the objects visible in that view (>= ``min_visible_pixels`` mask pixels); reconstruction
-  distance from the visible objects' full ground-truth surface points to the pipeline's object
-  points (Table 6.1, FG only); per-frame time.
-pairs: both scenes of a pair through the pipeline; each predicted object takes the identity of
-  the ground-truth object its mask overlaps most (IoU > 0.5); latents matched across the two
-  scenes (cosine and L2, one-to-one); accuracy over the objects of scene A (Table 6.2).
+  over the objects visible in that view (>= ``min_visible_pixels`` mask pixels), for the pipeline's
+  own boxes and, where ``EvalOptions.box_variants`` names other pipelines (the thesis's box rule of
+  the same model), for theirs; reconstruction distance from the visible objects' full ground-truth
+  surface points to the pipeline's object points, the model's own predicted surface (Table 6.1,
+  FG only), and, where the pipeline also returns its observed points
+  (``extras["observed_points"]``), to the union of both as a separate figure; per-frame time.
+pairs: both scenes of a pair through the pipeline; every detection takes part in the one-to-one
+  latent matching (cosine and L2); a detection takes the identity of the ground-truth object its
+  mask overlaps with IoU > 0.5, or none; an object of scene A counts as matched only when its
+  detection is assigned to the detection of the same object in scene B, so a missed object, a
+  detection of no object and a wrong assignment all count against the accuracy (Table 6.2).
 pushing / video3d: frames in order with ``reset()`` between videos; segmentation per frame
   (robot pixels form their own ground-truth segment in the full-image metrics, and are not
   foreground) and mask-based MOT over the objects (Tables 4.1, 4.2).
@@ -55,6 +60,7 @@ class EvalOptions:
     min_visible_pixels: int = 20
     figures: int = 4
     progress: bool = True
+    box_variants: dict[str, Any] = field(default_factory=dict)  # name -> pipeline whose boxes are also scored
 
 
 @dataclass
@@ -91,9 +97,46 @@ def _bar(n: int, desc: str, on: bool):
     return tqdm(total=n, desc=desc, unit="scene", disable=not on)
 
 
+def _stat(v: list[float]) -> dict[str, float]:
+    a = np.asarray(v, float)
+    a = a[np.isfinite(a)]
+    if not len(a):
+        return {"mean": float("nan"), "std": float("nan"), "median": float("nan"), "n": 0}
+    return {"mean": float(a.mean()), "std": float(a.std()), "median": float(np.median(a)), "n": int(len(a))}
+
+
+@dataclass
+class _PoseScores:
+    """Box matches of one box source over a split."""
+
+    ious: list[float] = field(default_factory=list)
+    rot_err: list[float] = field(default_factory=list)
+    trans_err: list[float] = field(default_factory=list)
+
+    def add(self, gt_boxes: list[Box3D], syms: list[str], est: SceneEstimate) -> list:
+        matches = match_boxes(gt_boxes, _boxes_pred(est), syms)
+        self.ious += [m.iou for m in matches]
+        self.rot_err += [m.rotation_error_rad for m in matches if m.pred_index is not None]
+        self.trans_err += [m.translation_error_m for m in matches if m.pred_index is not None]
+        return matches
+
+    def summary(self, n_objects: int) -> dict[str, Any]:
+        ious = np.asarray(self.ious)
+        return {
+            **pose_accuracy(ious),
+            "mean_iou": float(ious.mean()) if len(ious) else float("nan"),
+            "curve": {f"{t:g}": float(np.mean(ious >= t)) if len(ious) else float("nan") for t in IOU_CURVE},
+            "rotation_error_deg": _stat(list(np.rad2deg(self.rot_err))),
+            "translation_error_m": _stat(self.trans_err),
+            "detected_fraction": float(len(self.trans_err) / n_objects) if n_objects else float("nan"),
+        }
+
+
 def evaluate_tabletop(ds: DatasetSplit, pipeline, opts: EvalOptions) -> EvalResult:
-    seg_rows, per, examples, ious = [], [], [], []
-    rot_err, trans_err, recon_mean, recon_max, times = [], [], [], [], []
+    seg_rows, per, examples = [], [], []
+    pose = _PoseScores()
+    variants = {name: _PoseScores() for name in opts.box_variants}
+    recon_mean, recon_max, merged_mean, merged_max, times = [], [], [], [], []
     skipped_invisible = 0
     n_objects = 0
     with _bar(len(ds), f"evaluate {ds.kind}/{ds.split}", opts.progress) as bar:
@@ -115,26 +158,33 @@ def evaluate_tabletop(ds: DatasetSplit, pipeline, opts: EvalOptions) -> EvalResu
             skipped_invisible += len(objects) - len(visible)
             n_objects += len(visible)
             gt_boxes, syms = _boxes_gt([objects[k] for k in visible])
-            matches = match_boxes(gt_boxes, _boxes_pred(est), syms)
-            scene_ious = [m.iou for m in matches]
-            ious += scene_ious
-            rot_err += [m.rotation_error_rad for m in matches if m.pred_index is not None]
-            trans_err += [m.translation_error_m for m in matches if m.pred_index is not None]
+            matches = pose.add(gt_boxes, syms, est)
+            for name, other in opts.box_variants.items():
+                other.reset()
+                alt = other.process(frame)
+                _check_estimate(alt, gt_mask.shape)
+                variants[name].add(gt_boxes, syms, alt)
             row: dict[str, Any] = {
                 "seed": int(sample["seed"]),
                 "time_s": dt,
                 "n_gt": len(visible),
                 "n_pred": len(est.objects),
                 **seg,
-                "ious": scene_ious,
+                "ious": [m.iou for m in matches],
             }
             if visible:
                 gt_pts = np.concatenate([sample["gt_points"][k] for k in visible]).astype(float)
                 pts = [np.asarray(o.points, float) for o in est.objects if o.points is not None and len(o.points)]
-                rec = reconstruction_scores(gt_pts, np.concatenate(pts) if pts else np.zeros((0, 3)))
+                own = np.concatenate(pts) if pts else np.zeros((0, 3))
+                rec = reconstruction_scores(gt_pts, own)
                 recon_mean.append(rec.gt_to_recon_mean_m)
                 recon_max.append(rec.gt_to_recon_max_m)
                 row.update(recon_mean_m=rec.gt_to_recon_mean_m, recon_max_m=rec.gt_to_recon_max_m)
+                observed = est.extras.get("observed_points")
+                if observed is not None:
+                    merged = reconstruction_scores(gt_pts, np.concatenate([own, np.asarray(observed, float)]))
+                    merged_mean.append(merged.gt_to_recon_mean_m)
+                    merged_max.append(merged.gt_to_recon_max_m)
             per.append(row)
             if i < opts.figures:
                 examples.append(
@@ -142,34 +192,27 @@ def evaluate_tabletop(ds: DatasetSplit, pipeline, opts: EvalOptions) -> EvalResu
                 )
             bar.update(1)
 
-    def stat(v: list[float]) -> dict[str, float]:
-        a = np.asarray(v, float)
-        a = a[np.isfinite(a)]
-        if not len(a):
-            return {"mean": float("nan"), "std": float("nan"), "median": float("nan"), "n": 0}
-        return {"mean": float(a.mean()), "std": float(a.std()), "median": float(np.median(a)), "n": int(len(a))}
-
-    acc = pose_accuracy(np.asarray(ious))
     metrics = {
         "segmentation": mean_scores(seg_rows),
         "pose": {
-            **acc,
-            "mean_iou": float(np.mean(ious)) if ious else float("nan"),
-            "curve": {f"{t:g}": float(np.mean(np.asarray(ious) >= t)) if ious else float("nan") for t in IOU_CURVE},
-            "rotation_error_deg": stat(list(np.rad2deg(rot_err))),
-            "translation_error_m": stat(trans_err),
+            **pose.summary(n_objects),
             "n_objects": n_objects,
             "n_objects_not_visible": skipped_invisible,
-            "detected_fraction": float(len(trans_err) / n_objects) if n_objects else float("nan"),
+            **{name: v.summary(n_objects) for name, v in variants.items()},
         },
         "reconstruction": {
-            "gt_to_recon_mean_m": stat(recon_mean),
-            "gt_to_recon_max_m": stat(recon_max),
+            "gt_to_recon_mean_m": _stat(recon_mean),
+            "gt_to_recon_max_m": _stat(recon_max),
             "n_scenes_unreconstructed": int(np.sum(~np.isfinite(recon_mean))),
         },
-        "time_s": stat(times),
+        "time_s": _stat(times),
     }
-    return EvalResult("tabletop", metrics, per, examples, ious)
+    if merged_mean:
+        metrics["reconstruction"]["with_observed_points"] = {
+            "gt_to_recon_mean_m": _stat(merged_mean),
+            "gt_to_recon_max_m": _stat(merged_max),
+        }
+    return EvalResult("tabletop", metrics, per, examples, pose.ious)
 
 
 def _identities(est: SceneEstimate, gt_mask: np.ndarray, gt_ids: np.ndarray, gt_names) -> list[str | None]:
@@ -187,7 +230,7 @@ def _identities(est: SceneEstimate, gt_mask: np.ndarray, gt_ids: np.ndarray, gt_
 
 def evaluate_pairs(ds: DatasetSplit, pipeline, opts: EvalOptions) -> EvalResult:
     per, correct = [], {"cosine": 0, "l2": 0}
-    n_objects = n_scored = 0
+    n_objects = n_detections = n_unmatched = 0
     with _bar(len(ds), f"evaluate {ds.kind}/{ds.split}", opts.progress) as bar:
         for sample in ds:
             sides = {}
@@ -196,34 +239,41 @@ def evaluate_pairs(ds: DatasetSplit, pipeline, opts: EvalOptions) -> EvalResult:
                 pipeline.reset()
                 est = pipeline.process(frame_from_sample(s, opts.view))
                 ident = _identities(est, s["mask"][opts.view], s["mask_ids"], s["class_ids"])
+                n_detections += len(ident)
+                n_unmatched += sum(1 for n in ident if n is None)
                 lat = [o.latent for o in est.objects]
                 sides[side] = (ident, lat, s)
             ident_a, lat_a, sa = sides["a"]
             ident_b, lat_b, _ = sides["b"]
             n_objects += len(sa["class_ids"])
-            ok_a = [j for j, n in enumerate(ident_a) if n is not None and lat_a[j] is not None]
-            ok_b = [j for j, n in enumerate(ident_b) if n is not None and lat_b[j] is not None]
-            row = {"seed": int(sample["seed"]), "n_objects": len(sa["class_ids"]), "scored": len(ok_a)}
-            if ok_a and ok_b:
-                A = np.stack([lat_a[j] for j in ok_a])
-                B = np.stack([lat_b[j] for j in ok_b])
+            # every detection with a latent takes part; identities only decide what counts as correct
+            use_a = [j for j in range(len(ident_a)) if lat_a[j] is not None]
+            use_b = [j for j in range(len(ident_b)) if lat_b[j] is not None]
+            row = {
+                "seed": int(sample["seed"]),
+                "n_objects": len(sa["class_ids"]),
+                "n_detections_a": len(ident_a),
+                "n_detections_b": len(ident_b),
+            }
+            if use_a and use_b:
+                A = np.stack([lat_a[j] for j in use_a])
+                B = np.stack([lat_b[j] for j in use_b])
                 for metric in ("cosine", "l2"):
                     assign = match_objects(A, B, metric)
-                    hits = sum(1 for r, c in enumerate(assign) if c >= 0 and ident_b[ok_b[c]] == ident_a[ok_a[r]])
+                    hits = sum(
+                        1
+                        for r, c in enumerate(assign)
+                        if c >= 0 and ident_a[use_a[r]] is not None and ident_b[use_b[c]] == ident_a[use_a[r]]
+                    )
                     correct[metric] += hits
                     row[f"correct_{metric}"] = hits
-            n_scored += len(ok_a)
             per.append(row)
             bar.update(1)
     metrics = {
         "matching": {
             f"accuracy_{m}_pct": 100.0 * correct[m] / n_objects if n_objects else float("nan") for m in correct
         }
-        | {
-            f"accuracy_{m}_of_identified_pct": 100.0 * correct[m] / n_scored if n_scored else float("nan")
-            for m in correct
-        }
-        | {"n_objects": n_objects, "n_identified": n_scored}
+        | {"n_objects": n_objects, "n_detections": n_detections, "unmatched_detections": n_unmatched}
     }
     return EvalResult("pairs", metrics, per)
 

@@ -201,8 +201,12 @@ def markdown_report(result: EvalResult, info: dict[str, Any], figs: dict[str, Pa
         f" of kind `{result.kind}`; generated {info['date_utc']} on {info.get('host', '?')}",
         "- thesis rows are the thesis's own figures on its own data; ours are measured by this command on "
         "our simulated data and are comparable in kind, not in data.",
-        "- " + ("held-out data: the test split (seeds disjoint from training)." if info.get("split") in ("test", "bag")
-                else f"**split `{info.get('split')}` is not the test split: development figures, not results.**"),
+        "- "
+        + (
+            "held-out data: the test split (seeds disjoint from training)."
+            if info.get("split") in ("test", "bag")
+            else f"**split `{info.get('split')}` is not the test split: development figures, not results.**"
+        ),
         "",
     ]
     if result.kind == "tabletop":
@@ -210,7 +214,14 @@ def markdown_report(result: EvalResult, info: dict[str, Any], figs: dict[str, Pa
         L += [
             "## Pose estimation (thesis Table 6.3)",
             "",
-            thesis.markdown(thesis.TABLE_6_3, {name: {k: (p[k], None) for k in ("acc@0.3", "acc@0.5", "acc@0.7")}}),
+            thesis.markdown(
+                thesis.TABLE_6_3,
+                {
+                    label: {k: (q[k], None) for k in ("acc@0.3", "acc@0.5", "acc@0.7")}
+                    for label, q in [(name, p)]
+                    + ([(f"{name}, thesis box", p["thesis_box"])] if "thesis_box" in p else [])
+                },
+            ),
             "",
             f"Ours: {p['n_objects']} objects visible in the input view ({p['n_objects_not_visible']} not visible, "
             f"not scored); detected (assigned an overlapping box): {p['detected_fraction']:.2f}; mean IoU "
@@ -219,6 +230,15 @@ def markdown_report(result: EvalResult, info: dict[str, Any], figs: dict[str, Pa
             f"{100 * p['translation_error_m']['median']:.1f} cm.",
             "",
         ]
+        if "thesis_box" in p:
+            q = p["thesis_box"]
+            L += [
+                "The thesis box is the minimum-volume box of all the object's points (observed and completed), "
+                f"with no footprint rule: mean IoU {q['mean_iou']:.3f}, rotation error median "
+                f"{q['rotation_error_deg']['median']:.1f} deg, centre error median "
+                f"{100 * q['translation_error_m']['median']:.1f} cm.",
+                "",
+            ]
         s = m["segmentation"]
         L += [
             "## Segmentation (thesis Table 5.2, YCB static)",
@@ -238,9 +258,18 @@ def markdown_report(result: EvalResult, info: dict[str, Any], figs: dict[str, Pa
                 digits=4,
             ),
             "",
-            f"Ours: max distance (the directed Hausdorff distance proper) {_fmt(r, 'gt_to_recon_max_m', 4)} m.",
+            "Our figure is the distance to the model's own predicted surface (the occupied voxels of each "
+            f"object's radiance field); max distance (the directed Hausdorff distance proper) "
+            f"{_fmt(r, 'gt_to_recon_max_m', 4)} m.",
             "",
         ]
+        if "with_observed_points" in r:
+            w = r["with_observed_points"]
+            L += [
+                "With the observed points added to the predicted surface (the product's merged cloud, a separate "
+                f"figure): mean {_fmt(w, 'gt_to_recon_mean_m', 4)} m, max {_fmt(w, 'gt_to_recon_max_m', 4)} m.",
+                "",
+            ]
     elif result.kind == "pairs":
         mt = m["matching"]
         L += [
@@ -255,8 +284,10 @@ def markdown_report(result: EvalResult, info: dict[str, Any], figs: dict[str, Pa
                 digits=1,
             ),
             "",
-            f"Ours: {mt['n_objects']} objects in scene A, {mt['n_identified']} detected and identified; an "
-            "object not detected counts as a wrong match.",
+            f"Ours: {mt['n_objects']} objects in scene A; {mt['n_detections']} detections in both scenes, "
+            f"{mt['unmatched_detections']} of them of no object (mask IoU <= 0.5 with every object). Every "
+            "detection takes part in the matching; an object not detected, or assigned to a detection of "
+            "another object or of no object, counts as a miss.",
             "",
         ]
     else:
