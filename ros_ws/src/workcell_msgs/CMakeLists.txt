@@ -7,14 +7,17 @@ find_package(std_msgs REQUIRED)
 find_package(geometry_msgs REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(action_msgs REQUIRED)
+find_package(sensor_msgs REQUIRED)
+find_package(shape_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ObjectLatents.msg"
   "srv/ResetScene.srv"
   "srv/SetGoal.srv"
+  "srv/Imagine.srv"
   "action/PickPlace.action"
   "action/Rearrange.action"
-  DEPENDENCIES std_msgs geometry_msgs builtin_interfaces action_msgs
+  DEPENDENCIES std_msgs geometry_msgs builtin_interfaces action_msgs sensor_msgs shape_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)
