@@ -313,7 +313,7 @@ class Trainer:
                         "stage": stage,
                         "step": step,
                         "t": round(self.state["elapsed"][stage], 1),
-                        "loss": float(loss),
+                        "loss": float(loss.detach()),
                         **info,
                     }
                 )
