@@ -1,5 +1,6 @@
 """Pick-and-place in the real pybullet workcell: a small version of the benchmark
-(`workcell bench sim`), and each failure reason the primitive reports."""
+(`workcell bench sim`), each failure reason the primitive reports, and that the action plans from
+its goal alone (perceived boxes), with ground truth left to the physics and the reported errors."""
 
 from __future__ import annotations
 
@@ -9,6 +10,9 @@ import numpy as np
 import pytest
 
 from sim_bridge.core import CameraConfig, FailureReason, SimConfig, Workcell
+from sim_bridge.core import pickplace
+from sim_bridge.core.pickplace import Box
+from workcell.geometry import quaternion_from_yaw, yaw_of_quaternion
 from workcell.records import Pose
 
 
@@ -71,3 +75,90 @@ def test_failure_reasons(wc):
 
     r = wc.pick_place("gelatin_box", place_xy=(0.05, -0.2), place_yaw=0.0, should_abort=stop)
     assert r.failure == FailureReason.ABORTED and not r.success
+
+
+class _NoTruth(dict):
+    """A stand-in for ``Workcell.bodies`` that fails any read: the simulator's bodies are off limits."""
+
+    def _fail(self, *_a, **_k):
+        raise AssertionError("the action read the simulator's bodies")
+
+    __getitem__ = __contains__ = __iter__ = __len__ = get = items = keys = values = _fail
+
+
+def _forbid_truth(monkeypatch, wc, bodies: bool) -> None:
+    def fail(*_a, **_k):
+        raise AssertionError("the action read ground truth")
+
+    monkeypatch.setattr(Workcell, "objects", fail)
+    monkeypatch.setattr(Workcell, "object", fail)
+    if bodies:  # planning only: no body, pose or contact of the simulator at all
+        monkeypatch.setattr(wc, "bodies", _NoTruth())
+        monkeypatch.setattr(wc.client, "getBasePositionAndOrientation", fail)
+        monkeypatch.setattr(wc.client, "getContactPoints", fail)
+
+
+def _perceived(o, dxy=(0.0, 0.0), dyaw: float = 0.0) -> Box:
+    """An upright box of ground truth ``o``, shifted by ``dxy`` and turned by ``dyaw``: a perception."""
+    pos = np.asarray(o.pose.position, float) + [dxy[0], dxy[1], 0.0]
+    return Box(Pose(pos, quaternion_from_yaw(yaw_of_quaternion(o.pose.quaternion) + dyaw)), o.size.copy())
+
+
+def test_action_plans_from_the_perceived_box_not_the_truth(wc, monkeypatch):
+    assert not hasattr(pickplace, "_find_body")
+    objs = {o.name: o for o in wc.reset(seed=9, names=["potted_meat_can", "tomato_soup_can", "pudding_box"])}
+    target = objs["potted_meat_can"]
+    # the perception is 1 cm and 10 degrees off the truth; the obstacles are the other boxes
+    box = _perceived(target, dxy=(0.0071, 0.0071), dyaw=np.deg2rad(10.0))
+    obstacles = [_perceived(o) for n, o in objs.items() if n != "potted_meat_can"]
+    place_xy, place_yaw = np.array([0.05, -0.2]), yaw_of_quaternion(box.pose.quaternion) + 0.6
+    with monkeypatch.context() as m:
+        _forbid_truth(m, wc, bodies=True)
+        plan = wc.pick_place("", place_xy=place_xy, place_yaw=place_yaw, pick_pose=box.pose, size=box.size,
+                             obstacles=obstacles, dry_run=True)
+    assert plan.success and plan.message == "plan found", plan.message
+    with monkeypatch.context() as m:
+        _forbid_truth(m, wc, bodies=False)
+        res = wc.pick_place("", place_xy=place_xy, place_yaw=place_yaw, pick_pose=box.pose, size=box.size,
+                            obstacles=obstacles)
+    # the body the finger pads held is the one reported on
+    assert res.phases[-1] == "retreat" and res.object_name == "potted_meat_can", res.message
+    final = wc.object("potted_meat_can")
+    assert np.hypot(*(final.pose.position[:2] - place_xy)) < 0.03, res.message
+    assert res.tilt < np.deg2rad(10.0)
+    # the body turned by the requested 0.6 rad (the perception's 10 degrees stay in its heading)
+    turn = yaw_of_quaternion(final.pose.quaternion) - yaw_of_quaternion(target.pose.quaternion)
+    assert abs(pickplace._wrap(turn - 0.6, np.pi)) < np.deg2rad(8.0)
+    for name in ("tomato_soup_can", "pudding_box"):
+        assert np.linalg.norm(wc.object(name).pose.position - objs[name].pose.position) < 0.01
+
+
+def test_turn_is_taken_modulo_a_half_turn(wc):
+    objs = {o.name: o for o in wc.reset(seed=9, names=["gelatin_box", "apple"])}
+    yaw0 = yaw_of_quaternion(objs["gelatin_box"].pose.quaternion)
+    # a box's headings yaw and yaw + pi look alike: asked for pi + 0.3, the action turns by 0.3
+    res = wc.pick_place("gelatin_box", place_xy=(0.05, -0.2), place_yaw=yaw0 + np.pi + 0.3)
+    assert res.success, res.message
+    turn = yaw_of_quaternion(wc.object("gelatin_box").pose.quaternion) - yaw0
+    assert abs(pickplace._wrap(turn - 0.3)) < np.deg2rad(8.0) and res.yaw_error < np.deg2rad(8.0)
+
+
+def test_place_onto_a_perceived_obstacle_is_refused(wc, monkeypatch):
+    objs = {o.name: o for o in wc.reset(seed=9, names=["gelatin_box", "apple"])}
+    box = _perceived(objs["gelatin_box"])
+    free = np.array([0.05, -0.2])  # nothing stands there
+    assert all(np.hypot(*(o.pose.position[:2] - free)) > 0.1 for o in objs.values())
+    ghost = Box(Pose(np.array([free[0], free[1], 0.04]), np.array([0.0, 0.0, 0.0, 1.0])), np.array([0.06, 0.06, 0.08]),
+                "a perceived box")
+    with monkeypatch.context() as m:
+        _forbid_truth(m, wc, bodies=True)
+        r = wc.pick_place("gelatin_box", place_xy=free, place_yaw=0.0, pick_pose=box.pose, size=box.size,
+                          obstacles=[ghost], dry_run=True)
+        assert r.failure == FailureReason.COLLISION and "occupied by a perceived box" in r.message, r.message
+        # an empty obstacle list: no known obstacles, the same target plans
+        r = wc.pick_place("gelatin_box", place_xy=free, place_yaw=0.0, pick_pose=box.pose, size=box.size,
+                          obstacles=[], dry_run=True)
+        assert r.success, r.message
+        # a goal without the object's box is refused
+        r = wc.pick_place("", place_xy=free, place_yaw=0.0, pick_pose=box.pose, size=(0.0, 0.0, 0.0))
+        assert r.failure == FailureReason.INVALID_GOAL and "size" in r.message

@@ -9,6 +9,7 @@ find_package(builtin_interfaces REQUIRED)
 find_package(action_msgs REQUIRED)
 find_package(sensor_msgs REQUIRED)
 find_package(shape_msgs REQUIRED)
+find_package(vision_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ObjectLatents.msg"
@@ -17,7 +18,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/Imagine.srv"
   "action/PickPlace.action"
   "action/Rearrange.action"
-  DEPENDENCIES std_msgs geometry_msgs builtin_interfaces action_msgs sensor_msgs shape_msgs
+  DEPENDENCIES std_msgs geometry_msgs builtin_interfaces action_msgs vision_msgs sensor_msgs shape_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

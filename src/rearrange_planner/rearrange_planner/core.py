@@ -165,6 +165,7 @@ class Rearranger:
                 object_size=grasp_size(cur, cfg.hand),
                 place_pose=Pose(np.array([action.place_xy[0], action.place_xy[1], cur.position[2]]),
                                 quaternion_from_yaw(action.place_yaw)),
+                obstacles=tuple((o.pose, o.size) for k, o in enumerate(obs.objects) if k != action.current),
             )
             try:
                 outcome = self.robot(request)

@@ -166,12 +166,15 @@ class PickPlaceRequest:
 
     pick_pose: upright box pose of the object now; object_size: (3,) box size in that frame;
     place_pose: target centre; only position xy and yaw are used by the driver.
+    obstacles: (upright box pose, (3,) size) of every other perceived object: what the driver
+    plans the motion around (it knows nothing else of the scene).
     """
 
     object_id: str
     pick_pose: Pose
     object_size: np.ndarray
     place_pose: Pose
+    obstacles: tuple[tuple[Pose, np.ndarray], ...] = ()
 
 
 @dataclass(frozen=True)

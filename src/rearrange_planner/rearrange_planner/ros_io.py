@@ -14,6 +14,7 @@ import numpy as np
 from geometry_msgs.msg import Vector3
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
+from vision_msgs.msg import BoundingBox3D
 from workcell_msgs.action import PickPlace
 
 from rearrange_planner.records import PickPlaceOutcome, PickPlaceRequest
@@ -103,9 +104,11 @@ class CameraFrames:
 class PickPlaceClient:
     """The Robot interface on a workcell_msgs/PickPlace action server (sim_bridge or a real driver).
 
-    send_object_id: put the planner's object id in the goal (only when the ids are the driver's
-    own names, as with the simulator's ground truth; perception ids are left out, so the driver
-    picks whatever is at the pick pose). on_feedback: called with each phase.
+    The goal carries the perceived box of the object, the place pose and the perceived boxes of
+    the other objects (``obstacles``): all the driver plans from. send_object_id: put the planner's
+    object id in the goal (only when the ids are the driver's own names, as with the simulator's
+    ground truth, where it names the body the errors are reported on; perception ids are left out).
+    on_feedback: called with each phase.
     """
 
     def __init__(self, node: Node, action_name: str = C.ACTION_PICK_PLACE, timeout_s: float = 180.0,
@@ -127,6 +130,9 @@ class PickPlaceClient:
         s = np.asarray(request.object_size, float)
         goal.object_size = Vector3(x=float(s[0]), y=float(s[1]), z=float(s[2]))
         goal.place_pose = pose_to_msg(request.place_pose)
+        goal.obstacles = [BoundingBox3D(center=pose_to_msg(pose),
+                                        size=Vector3(x=float(sz[0]), y=float(sz[1]), z=float(sz[2])))
+                          for pose, sz in request.obstacles]
         phases: list[str] = []
         done = threading.Event()
         box: dict = {}

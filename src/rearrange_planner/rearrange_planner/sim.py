@@ -3,8 +3,9 @@
 - `SimCamera`: a frame source rendering the simulated camera (noise on), keeping the last shot.
 - `oracle_perception`: the scripted oracle - ground-truth poses and identities (one-hot latents
   by object name, true symmetry), the planner's upper bound.
-- `SimRobot`: the PickPlace interface on `Workcell.pick_place`, which grasps at the perceived
-  pick pose (so perception errors in the pick pose show up in the placement, as on a robot).
+- `SimRobot`: the PickPlace interface on `Workcell.pick_place`, which plans from the request alone
+  (the perceived box, the place pose, the other objects' perceived boxes), so perception errors
+  show up in the grasp and the placement, as on a robot.
 - `run_episode`: goal layout -> goal frame -> start layout -> rearrange -> scored by ground truth.
 """
 
@@ -91,10 +92,12 @@ def oracle_perception(wc, task: TaskSpec, camera: SimCamera | None = None) -> Or
 
 @dataclass
 class SimRobot:
-    """PickPlace in-process on the simulator: ``Workcell.pick_place`` grasps at the *given* pick
-    pose (the object found there), turns it by (place yaw - pick yaw) and puts its centre at the
-    place position, exactly as the /sim_bridge/pick_place action does. An id naming a simulator
-    object (the oracle's) selects that object directly.
+    """PickPlace in-process on the simulator: ``Workcell.pick_place`` with the request's perceived
+    box, place pose and obstacles (the other objects' perceived boxes), exactly as the
+    /sim_bridge/pick_place action does: it grasps at the given box, turns it by (place yaw - pick
+    yaw, modulo a half turn) and puts its centre at the place position. The object id goes along
+    for messages (an id naming a simulator object, the oracle's, names the body the errors are
+    reported on).
     """
 
     wc: object
@@ -111,14 +114,13 @@ class SimRobot:
         go_home(self.wc, lift_z=self.home_lift_z, steps=self.home_steps)
 
     def __call__(self, request: PickPlaceRequest) -> PickPlaceOutcome:
-        names = {s.name for s in self.wc.objects()}  # type: ignore[attr-defined]
-        name = request.object_id if request.object_id in names else None
         xy = request.place_pose.position[:2]
         yaw = yaw_of_quaternion(request.place_pose.quaternion)
         t0 = time.perf_counter()
         try:
-            res = self.wc.pick_place(name, place_xy=(float(xy[0]), float(xy[1])), place_yaw=float(yaw),  # type: ignore[attr-defined]
-                                     pick_pose=request.pick_pose, size=np.asarray(request.object_size, float))
+            res = self.wc.pick_place(request.object_id, place_xy=(float(xy[0]), float(xy[1])), place_yaw=float(yaw),  # type: ignore[attr-defined]
+                                     pick_pose=request.pick_pose, size=np.asarray(request.object_size, float),
+                                     obstacles=list(request.obstacles))
         except SimError as exc:
             return PickPlaceOutcome(False, "invalid_goal", str(exc))
         if self.home_after and res.phases[-1:] != ["plan"]:

@@ -31,6 +31,7 @@ from workcell_msgs.action import PickPlace
 from workcell_msgs.srv import ResetScene
 
 from sim_bridge.core.camera import R_LINK_OPTICAL
+from sim_bridge.core.pickplace import Box
 from sim_bridge.core.workcell import SimFrame
 from sim_bridge.runner import PARAMETER_HELP, BridgeConfig, SimRunner
 from workcell import constants as C
@@ -219,13 +220,14 @@ class SimBridgeNode(Node):
         g = goal_handle.request
         with self._motion_lock:
             try:
+                # the action plans from the goal alone (sim_bridge.core.pickplace): the perceived box,
+                # the place pose and the perceived boxes of the other objects; object_id names it
                 place = msg_to_pose(g.place_pose)
-                kw = {"place_xy": place.position[:2], "place_yaw": yaw_of_quaternion(place.quaternion)}
-                if g.object_id:
-                    kw["name"] = g.object_id
-                else:
-                    kw["pick_pose"] = msg_to_pose(g.pick_pose)
-                    kw["size"] = np.array([g.object_size.x, g.object_size.y, g.object_size.z])
+                kw = {"name": g.object_id, "place_xy": place.position[:2],
+                      "place_yaw": yaw_of_quaternion(place.quaternion), "pick_pose": msg_to_pose(g.pick_pose),
+                      "size": np.array([g.object_size.x, g.object_size.y, g.object_size.z]),
+                      "obstacles": [Box(msg_to_pose(b.center), np.array([b.size.x, b.size.y, b.size.z]))
+                                    for b in g.obstacles]}
             except WorkcellError as exc:
                 self.stats.rejected(exc)
                 result.success, result.failure, result.message = False, PickPlace.Result.FAILURE_INVALID_GOAL, str(exc)

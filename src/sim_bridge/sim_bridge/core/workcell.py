@@ -571,15 +571,22 @@ class Workcell:
 
     # --- robot ----------------------------------------------------------------------------
     def pick_place(self, name: str | None = None, place_xy=(0.0, 0.0), place_yaw: float = 0.0, *,
-                   pick_pose: Pose | None = None, size=None, feedback: Callable[[str, float], None] | None = None,
-                   on_step: Callable[[], None] | None = None, dry_run: bool = False,
-                   should_abort: Callable[[], bool] | None = None):
-        """Pick object ``name`` (or the object at ``pick_pose`` with box ``size``) and place
-        it with its centre at ``place_xy`` and yaw ``place_yaw`` (world). Returns a
-        PickPlaceResult; see sim_bridge.core.pickplace. ``feedback(phase, progress)`` is
-        called at each phase; ``on_step()`` after every physics step (under the lock: the
-        node renders from it). ``dry_run`` only plans."""
-        from sim_bridge.core.pickplace import pick_place
+                   pick_pose: Pose | None = None, size=None, obstacles=None,
+                   feedback: Callable[[str, float], None] | None = None, on_step: Callable[[], None] | None = None,
+                   dry_run: bool = False, should_abort: Callable[[], bool] | None = None):
+        """Pick the object whose perceived box is ``pick_pose`` and ``size`` and place it with its
+        centre at ``place_xy`` and yaw ``place_yaw`` (world), planning around the perceived
+        ``obstacles`` (the other objects' boxes; None: none known); ``name`` is the goal's object id
+        (messages, error reporting). Without a pick pose, object ``name`` is taken with the goal
+        its ground truth gives (the scripted oracle: the true boxes, see
+        ``pickplace.ground_truth_request``). Returns a PickPlaceResult; see
+        sim_bridge.core.pickplace. ``feedback(phase, progress)`` is called at each phase;
+        ``on_step()`` after every physics step (under the lock: the node renders from it).
+        ``dry_run`` only plans."""
+        from sim_bridge.core.pickplace import pick_place, pick_place_object
 
-        return pick_place(self, name, place_xy, place_yaw, pick_pose=pick_pose, size=size, feedback=feedback,
-                          on_step=on_step, dry_run=dry_run, should_abort=should_abort)
+        kw = {"feedback": feedback, "on_step": on_step, "dry_run": dry_run, "should_abort": should_abort}
+        if pick_pose is None and name:
+            return pick_place_object(self, name, place_xy, place_yaw, obstacles=obstacles, **kw)
+        return pick_place(self, name, place_xy, place_yaw, pick_pose=pick_pose, size=size, obstacles=obstacles or (),
+                          **kw)
