@@ -282,6 +282,18 @@ def test_imagination_raises_the_success_estimate() -> None:
     assert not torch.allclose(rw.z, am.z)
 
 
+def test_hand_written_success_gradient_matches_autograd() -> None:
+    from tool_synthesis.imagine import SuccessGradient
+
+    torch.manual_seed(1)
+    model = ToolSynthesisModel(preset("test").model).eval()
+    zg, z = torch.randn(5, model.cfg.z_task), torch.randn(5, model.cfg.z_tool, requires_grad=True)
+    loss = -torch.log_softmax(model.logits(zg, z), -1)[:, 1].sum()
+    (g,) = torch.autograd.grad(loss, z)
+    success, g2 = SuccessGradient(model, zg)(z.detach())
+    assert torch.allclose(g, g2, atol=1e-6) and torch.allclose(success, model.success(zg, z).detach(), atol=1e-6)
+
+
 def test_imaginer_returns_a_closed_mesh_and_refuses_bad_images() -> None:
     cfg = preset("test")
     imaginer = Imaginer(cfg, ToolSynthesisModel(cfg.model))

@@ -61,6 +61,42 @@ def _step_sizes(g: torch.Tensor, state: dict, cfg: ImagineConfig, active: torch.
     return cfg.lr * m_hat / (v_hat.sqrt() + eps)
 
 
+class SuccessGradient:
+    """sigma([z_G, z_T]) and the gradient of L_task (rho_s = 1) with respect to z_T, written out by hand.
+
+    The classifier is Linear-ELU-Linear-ELU-Linear; its forward and backward pass for a fixed task are
+    about fifteen tensor operations, several times faster than autograd for the small tensors of one
+    imagination step. ``check_against_autograd`` in the tests compares the two.
+    """
+
+    def __init__(self, model: ToolSynthesisModel, z_task: torch.Tensor) -> None:
+        lin = [m for m in model.sigma.net if isinstance(m, torch.nn.Linear)]
+        if len(lin) != 3 or not all(
+            isinstance(m, torch.nn.ELU) for m in model.sigma.net if not isinstance(m, torch.nn.Linear)
+        ):
+            raise TypeError("SuccessGradient expects sigma = Linear-ELU-Linear-ELU-Linear")
+        dg = z_task.shape[1]
+        w1 = lin[0].weight.detach()
+        self.w1z = w1[:, dg:]  # (H1, Dt)
+        self.c1 = z_task.detach() @ w1[:, :dg].T + lin[0].bias.detach()  # (B, H1): the task's part, fixed
+        self.w2, self.b2 = lin[1].weight.detach(), lin[1].bias.detach()
+        self.w3, self.b3 = lin[2].weight.detach(), lin[2].bias.detach()
+
+    def __call__(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(success (B,), dL/dz (B, Dt)) with L = -log sigma."""
+        h1 = self.c1 + z @ self.w1z.T
+        a1 = torch.nn.functional.elu(h1)
+        h2 = a1 @ self.w2.T + self.b2
+        a2 = torch.nn.functional.elu(h2)
+        p = torch.softmax(a2 @ self.w3.T + self.b3, -1)  # (B, 2)
+        g_o = p.clone()
+        g_o[:, 1] -= 1.0  # d(-log p1)/d logits
+        g_h2 = (g_o @ self.w3) * torch.where(h2 > 0, 1.0, a2 + 1.0)  # ELU' = 1, or exp(h) = elu(h) + 1
+        g_h1 = (g_h2 @ self.w2) * torch.where(h1 > 0, 1.0, a1 + 1.0)
+        return p[:, 1], g_h1 @ self.w1z
+
+
+@torch.no_grad()
 def imagine_latents(
     model: ToolSynthesisModel,
     z_task: torch.Tensor,
@@ -72,36 +108,25 @@ def imagine_latents(
 ) -> Trajectory:
     """Move z_tool (B, D) towards sigma = 1 for the tasks z_task (B, Dg). See the module docstring."""
     z = z_tool.detach().clone()
-    zg = z_task.detach()
     b = z.shape[0]
+    grad_of = SuccessGradient(model, z_task)
     steps = torch.zeros(b, dtype=torch.long)
     state = {"t": torch.zeros(b), "m": torch.zeros_like(z), "v": torch.zeros_like(z)}
     path, path_s = ([z[0].clone()], []) if record else (None, None)
-    for p in model.sigma.parameters():
-        p.requires_grad_(False)
-    try:
-        for _ in range(cfg.max_steps + 1):
-            zv = z.clone().requires_grad_(True)
-            logits = model.logits(zg, zv)
-            success = torch.softmax(logits, -1)[:, 1].detach()
-            if record:
-                path_s.append(success[0].clone())
-            active = (success < cfg.threshold) & (steps < cfg.max_steps)
-            if not active.any():
-                break
-            # L_task with rho_s = 1: the cross-entropy of the success class (summed: rows are independent)
-            loss = -torch.log_softmax(logits, -1)[:, 1].sum()
-            (g,) = torch.autograd.grad(loss, zv)
-            delta = _step_sizes(g, state, cfg, active)
-            if random_walk:
-                delta = torch.randn(z.shape, generator=generator) * delta.abs()
-            z = torch.where(active[:, None], z - delta, z)
-            steps += active.long()
-            if record:
-                path.append(z[0].clone())
-    finally:
-        for p in model.sigma.parameters():
-            p.requires_grad_(True)
+    for _ in range(cfg.max_steps + 1):
+        success, g = grad_of(z)
+        if record:
+            path_s.append(success[0].clone())
+        active = (success < cfg.threshold) & (steps < cfg.max_steps)
+        if not active.any():
+            break
+        delta = _step_sizes(g, state, cfg, active)
+        if random_walk:
+            delta = torch.randn(z.shape, generator=generator) * delta.abs()
+        z = torch.where(active[:, None], z - delta, z)
+        steps += active.long()
+        if record:
+            path.append(z[0].clone())
     out = Trajectory(z=z, steps=steps, success=success)
     if record:
         out.path, out.path_success = torch.stack(path), torch.stack(path_s)

@@ -74,23 +74,58 @@ def uniform_laplacian(n_vertices: int, faces: np.ndarray) -> torch.Tensor:
 
 
 class MeshDecoder(nn.Module):
-    """psi': z_T (B, z_tool) -> vertices (B, V, 3) of the template moved by the predicted displacements."""
+    """psi': z_T (B, z_tool) -> vertices (B, V, 3): the template strip deformed.
+
+    The template is a straight stick of S = n_seg + 1 stations (four vertices each). The network moves
+    every station's centre (dx, dy, dz from the template's) and scales its cross-section (half width and
+    half thickness, by exp of a predicted log factor); each station's cross-section stays square to the
+    centreline (its left normal is that of the centreline's tangent there, by central differences in the
+    table plane). So every decoded mesh is a strip of the template's topology: closed, with rectangular
+    cross-sections, and it cannot crumple the way free vertex offsets can. The output layer starts at
+    zero: an untrained decoder gives the template.
+    """
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         tmpl = template_mesh(cfg.mesh_segments, cfg.template_length, cfg.template_width, cfg.thickness)
+        self.n_stations = cfg.mesh_segments + 1
         self.register_buffer("template", torch.tensor(tmpl.vertices, dtype=torch.float32))
         self.register_buffer("faces", torch.tensor(tmpl.faces, dtype=torch.long))
         self.register_buffer("laplacian", uniform_laplacian(len(tmpl.vertices), tmpl.faces))
+        stations = self.template.view(self.n_stations, 4, 3).mean(1)  # (S, 3) centres
+        self.register_buffer("stations", stations)
+        self.half_width = cfg.template_width / 2
+        self.half_thickness = cfg.thickness / 2
         h1, h2 = cfg.decoder_hidden
         self.net = nn.Sequential(nn.Linear(cfg.z_tool, h1), nn.ELU(), nn.Linear(h1, h2), nn.ELU())
-        self.out = nn.Linear(h2, 3 * len(tmpl.vertices))
+        self.out = nn.Linear(h2, 5 * self.n_stations)
         nn.init.zeros_(self.out.weight)  # start at the template
         nn.init.zeros_(self.out.bias)
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
-        delta = self.out(self.net(z)).view(z.shape[0], -1, 3)  # (B, V, 3) displacement (m)
-        return self.template[None] + delta
+        b = z.shape[0]
+        out = self.out(self.net(z)).view(b, self.n_stations, 5)
+        centre = self.stations[None] + out[..., :3]  # (B, S, 3)
+        hw = self.half_width * torch.exp(out[..., 3:4].clamp(-4, 3))  # (B, S, 1)
+        ht = self.half_thickness * torch.exp(out[..., 4:5].clamp(-4, 3))
+        xy = centre[..., :2]
+        ahead = torch.cat([xy[:, 1:], 2 * xy[:, -1:] - xy[:, -2:-1]], 1)
+        behind = torch.cat([2 * xy[:, :1] - xy[:, 1:2], xy[:, :-1]], 1)
+        tangent = ahead - behind  # (B, S, 2) central differences (one-sided at the ends)
+        tangent = tangent / tangent.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        left = torch.stack([-tangent[..., 1], tangent[..., 0], torch.zeros_like(tangent[..., 0])], -1)  # (B, S, 3)
+        up = torch.zeros_like(left)
+        up[..., 2] = 1.0
+        verts = torch.stack(
+            [
+                centre + hw * left + ht * up,
+                centre - hw * left + ht * up,
+                centre - hw * left - ht * up,
+                centre + hw * left - ht * up,
+            ],
+            2,
+        )  # (B, S, 4, 3): left-top, right-top, right-bottom, left-bottom
+        return verts.reshape(b, 4 * self.n_stations, 3)
 
 
 class Classifier(nn.Module):
