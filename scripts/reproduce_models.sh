@@ -3,6 +3,7 @@
 #
 #   scripts/reproduce_models.sh apex        # models/apex_cpu: 60 min + 56 min of training (one core)
 #   scripts/reproduce_models.sh dreamup3d   # models/dreamup3d_cpu: 75 min + 40 min of training (one core)
+#   scripts/reproduce_models.sh tool_synthesis  # models/tool_synthesis_cpu: 55 min of training (one core), then Table 3.1
 #   scripts/reproduce_models.sh --help
 #
 # Data are generated first when missing (pushing: 800/40/100 videos, about 27 min with one worker;
@@ -20,7 +21,7 @@
 # (benchmarks/results/apex_step_time_xeon.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; }
 [[ $# -eq 1 ]] || { usage; exit 2; }
 WC=.venv/bin/workcell
 PY=.venv/bin/python
@@ -75,6 +76,18 @@ case "$1" in
       --data data/tabletop --command "scripts/reproduce_models.sh dreamup3d"
     $WC evaluate data/tabletop --pred dreamup3d --option checkpoint=models/dreamup3d_cpu_repro/model.pt --option reconstruct=true \
       --split test -o reports/repro_dreamup3d_tabletop_test
+    ;;
+  tool_synthesis)
+    # 16,000 / 800 / 1,250 instances (about 8 min, 3 min and 2 min on one core; no simulator)
+    [[ -f data/tools/test/DONE ]] || $WC dataset generate tools --out data/tools --split all --workers 2
+    # the three stages of the cpu preset (reconstruction 25 min, task-driven 22 min, task-unaware 8 min; each
+    # also ends at its step count), one thread
+    RESUME=(); [[ -f runs/repro_tool_synthesis_cpu/last.pt ]] && RESUME=(--resume)
+    $WC train tool_synthesis --config cpu --data data/tools --out runs/repro_tool_synthesis_cpu --threads 1 "${RESUME[@]}"
+    $WC bench tool_synthesis --data data/tools --checkpoint runs/repro_tool_synthesis_cpu/model.pt \
+      --out reports/repro_tool_synthesis_test
+    $PY -m tool_synthesis.card --run runs/repro_tool_synthesis_cpu --out models/tool_synthesis_cpu_repro \
+      --bench reports/repro_tool_synthesis_test.json --command "scripts/reproduce_models.sh tool_synthesis"
     ;;
   *) usage; exit 2 ;;
 esac

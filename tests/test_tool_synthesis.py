@@ -267,6 +267,44 @@ def test_training_writes_both_setups_and_resumes(tiny_data: Path, tmp_path: Path
     assert train(cfg, tiny_data, tmp_path / "run", resume=True, quiet=True) == out  # finished: nothing to redo
 
 
+def test_bench_writes_both_halves_of_table_3_1(tiny_data: Path, tmp_path: Path) -> None:
+    import argparse
+
+    from tool_synthesis.bench import add_arguments, interval, run
+    from tool_synthesis.train import train
+
+    r = interval(np.array([1, 1, 0, 0]))
+    assert r["success_pct"] == 50.0 and r["ci95_pct"] == pytest.approx(49.0)
+    ckpt = train(preset("test"), tiny_data, tmp_path / "run", quiet=True)
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    out = tmp_path / "bench" / "t"
+    args = p.parse_args(
+        [
+            "--data",
+            str(tiny_data),
+            "--instances",
+            "1",
+            "--checkpoint",
+            str(ckpt),
+            "--out",
+            str(out),
+            "--max-steps",
+            "20",
+            "--timing-tasks",
+            "1",
+        ]
+    )
+    assert run(args) == 0
+    res = json.loads(out.with_suffix(".json").read_text())
+    for key in ("task_driven", "task_unaware"):
+        assert set(res["selection"][key]) == set("ABCDE") | {"total"}
+    for key in ("random_walk", "task_unaware", "task_driven"):
+        assert res["imagination"][key]["total"]["n"] == 5
+    assert "| total | 5 |" in out.with_suffix(".md").read_text()
+    assert (out.parent / "t_morph.png").exists()
+
+
 def test_imagination_raises_the_success_estimate() -> None:
     torch.manual_seed(0)
     model = ToolSynthesisModel(preset("test").model).eval()
