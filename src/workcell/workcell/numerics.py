@@ -7,7 +7,7 @@ A config's ``bf16`` flag (APEX's ``ApexConfig.bf16``, DreamUp3D's ``TrainConfig.
 - CPU: when oneDNN has bf16 kernels for it (``torch.ops.mkldnn._is_mkldnn_bf16_supported``: AVX-512 or newer)
   AND the CPU has bf16 instructions (AVX512-BF16 or AMX in /proc/cpuinfo's flags; on an Intel Xeon
   with AVX-512 but neither, oneDNN emulates bf16 and the APEX model step took 35-39 ms against 23-24 ms in fp32,
-  benchmarks/results/apex_fps_session18/shipped_*).
+  benchmarks/results/apex_fps_xeon/).
   "Native" below means this check.
   On a CPU without them (measured on an AMD EPYC with AVX2 only, torch 2.13.0, one thread) bf16 autocast is
   emulated and about 9x slower than fp32: an APEX training step took 9.1 s against 0.97 s in fp32
