@@ -91,7 +91,8 @@ def set_inference_options(path: str | Path, options: dict[str, Any]) -> dict[str
     from dreamup3d_perception.config import ARCH_EXEMPT
 
     path = Path(path)
-    file = path / "model.pt" if path.is_dir() else path
+    # resolved: the installed model in a venv is a link into models/, and the change belongs to the file itself
+    file = (path / "model.pt" if path.is_dir() else path).resolve()
     payload = read_checkpoint(file)
     cfg = payload["config"]
     changed: dict[str, tuple[Any, Any]] = {}
