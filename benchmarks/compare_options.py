@@ -151,21 +151,6 @@ def _plain(value: Any) -> Any:
     return value.tolist() if hasattr(value, "tolist") else float(value)
 
 
-def _cli_options(items: list[str]) -> dict[str, Any]:
-    from workcell.errors import ConfigError
-
-    out: dict[str, Any] = {}
-    for item in items:
-        k, sep, v = item.partition("=")
-        if not sep or not k:
-            raise ConfigError(f"--option expects KEY=VALUE, got {item!r}")
-        try:
-            out[k] = json.loads(v)
-        except json.JSONDecodeError:
-            out[k] = v
-    return out
-
-
 def run(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="benchmarks/compare_options.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -195,6 +180,7 @@ def run(argv: list[str] | None = None) -> int:
 
     from workcell.datasets.loader import load_split
     from workcell.errors import ConfigError, DatasetError
+    from workcell.evaluation.cli import parse_options
     from workcell.evaluation.dataset_eval import EVALUATORS, EvalOptions
     from workcell.evaluation.report import now_utc
     from workcell.pipelines import make_pipeline
@@ -213,7 +199,7 @@ def run(argv: list[str] | None = None) -> int:
         if missing:
             raise ConfigError(f"--only: no candidate named {', '.join(missing)} in {args.candidates}")
         cands = [c for c in cands if c["name"] in want]
-    common = _cli_options(args.option)
+    common = parse_options(args.option)
     ds = load_split(data, split, limit=limit)
     if ds.kind not in EVALUATORS:
         raise DatasetError(f"no evaluator for dataset kind {ds.kind!r}")

@@ -19,6 +19,7 @@ import platform
 import shlex
 import sys
 from pathlib import Path
+from typing import Any
 
 from workcell.errors import ConfigError, DatasetError
 
@@ -52,8 +53,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def _options(items: list[str]) -> dict:
-    out = {}
+def parse_options(items: list[str]) -> dict[str, Any]:
+    """``--option KEY=VALUE`` items as a dict; each VALUE is read as JSON, else kept as a string."""
+    out: dict[str, Any] = {}
     for item in items:
         k, sep, v = item.partition("=")
         if not sep:
@@ -90,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         ds = load_split(args.target, args.split, require_done=not args.allow_incomplete, limit=args.limit)
         if ds.kind not in EVALUATORS:
             raise DatasetError(f"no evaluator for dataset kind {ds.kind!r}")
-        options = _options(args.option)
+        options = parse_options(args.option)
         pipeline = make_pipeline(args.pred, **options)
         opts = EvalOptions(view=args.view, figures=args.figures, progress=not args.no_progress)
         if ds.kind == "tabletop" and args.pred in THESIS_BOX_OPTIONS:
