@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from tool_synthesis.config import preset
-from tool_synthesis.dataset import ToolsDataConfig, generate_split, load_split, make_instance
+from tool_synthesis.dataset import ToolsDataConfig, clear_of_boundary, generate_split, load_split, make_instance
 from tool_synthesis.feasibility import check, check_footprint
 from tool_synthesis.geometry import HOOK, STICK, Mesh, ToolParams, footprint_triangles, mesh_problems, tool_mesh
 from tool_synthesis.imagine import Imaginer, check_task_image, imagine_latents
@@ -192,6 +192,7 @@ def test_instances_are_deterministic_balanced_and_labelled_by_the_trial() -> Non
         task = Task.from_vector(str(d["scenario"]), d["task"])
         tool = ToolParams.from_vector(d["tool"])
         assert check(tool_mesh(tool, 2), task).success == bool(d["label"])
+        assert clear_of_boundary(tool, task, SMALL, bool(d["label"]))  # no instance within the margin
         assert d["task_image"].shape == (32, 32, 3) and d["tool_rgb"].shape == (2, 32, 32, 3)
         assert ((d["tool_sil"] > 0) & (d["tool_rgb"].min(-1) < 250)).any()
         labels.append(int(d["label"]))
@@ -202,6 +203,15 @@ def test_instances_are_deterministic_balanced_and_labelled_by_the_trial() -> Non
     task = Task.from_vector("E", t["task"])
     passes = [check(tool_mesh(ToolParams.from_vector(v), 2), task).success for v in t["kit_tools"]]
     assert sum(passes) == 1 and passes[int(t["kit_suitable"])]
+
+
+def test_the_margin_refuses_a_tool_at_the_boundary() -> None:
+    task = _open_task(0.6)
+    cfg = ToolsDataConfig()
+    assert clear_of_boundary(ToolParams(STICK, 0.8, 0.05), task, cfg, True)
+    assert not clear_of_boundary(ToolParams(STICK, 0.61, 0.05), task, cfg, True)  # 1 cm more than needed
+    assert not clear_of_boundary(ToolParams(STICK, 0.59, 0.05), task, cfg, False)
+    assert clear_of_boundary(ToolParams(STICK, 0.4, 0.05), task, cfg, False)
 
 
 def test_task_image_shows_target_obstacles_and_boundary() -> None:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -65,7 +65,11 @@ class ToolsDataConfig:
     (azimuth 0 = behind the grip). camera_center / camera_scale: what the orthographic views frame.
     proposal_fraction: share of candidate tools drawn from the scenario's proposal rather than the prior.
     max_attempts: candidate tools per task before a new task is drawn. mesh_segments: strip segments of
-    the rendered meshes (the decoder's template has the same topology).
+    the rendered meshes (the decoder's template has the same topology). margin_length / margin_width /
+    margin_angle_deg: a tool is kept only if the trial gives the same outcome for the tool made this much
+    longer and shorter (handle and hook), wider and narrower, its hook turned either way: no instance
+    lies within about a task-image pixel (2.5 cm) of the decision boundary, where the label could not be
+    seen in the images (0 = no margin).
     """
 
     task_res: int = 64
@@ -75,8 +79,11 @@ class ToolsDataConfig:
     camera_center: tuple[float, float, float] = (0.0, 0.5, 0.0)
     camera_scale: float = 0.7
     proposal_fraction: float = 0.5
-    max_attempts: int = 40
+    max_attempts: int = 60
     mesh_segments: int = 16
+    margin_length: float = 0.025
+    margin_width: float = 0.02
+    margin_angle_deg: float = 5.0
     prior: ToolPrior = field(default_factory=ToolPrior)
     trial: TrialConfig = field(default_factory=TrialConfig)
 
@@ -107,9 +114,21 @@ def draw_tool(task: Task, rng: np.random.Generator, cfg: ToolsDataConfig, feasib
             tool = sc.propose(task, rng, cfg.prior)
         else:
             tool = cfg.prior.sample(rng)
-        if label_of(tool, task, cfg) == feasible:
+        if label_of(tool, task, cfg) == feasible and clear_of_boundary(tool, task, cfg, feasible):
             return tool
     return None
+
+
+def clear_of_boundary(tool: ToolParams, task: Task, cfg: ToolsDataConfig, feasible: bool) -> bool:
+    """Whether the trial gives ``feasible`` for every perturbation of the tool by the margins."""
+    ml, mw, ma = cfg.margin_length, cfg.margin_width, cfg.margin_angle_deg
+    changes = [{"length": tool.length + d} for d in (-ml, ml) if ml > 0]
+    changes += [{"width": tool.width + d} for d in (-mw, mw) if mw > 0 and tool.width + d > 0]
+    if tool.kind == HOOK:
+        changes += [{"hook_length": tool.hook_length + d} for d in (-ml, ml) if ml > 0 and tool.hook_length + d > 0]
+        sign = 1.0 if tool.hook_angle_deg >= 0 else -1.0
+        changes += [{"hook_angle_deg": sign * (abs(tool.hook_angle_deg) + d)} for d in (-ma, ma) if ma > 0]
+    return all(label_of(replace(tool, **c), task, cfg) == feasible for c in changes)
 
 
 def render_views(tool: ToolParams, cams: list[OrthoCamera], cfg: ToolsDataConfig) -> tuple[np.ndarray, np.ndarray]:
