@@ -54,13 +54,15 @@ class LossConfig:
     sample: 2 = the input view i and the other view j (as SoftRas trains), 1 = view j only.
     mu_laplacian: weight of the geometry regulariser L_g, the squared uniform Laplacian of the vertex
     displacements from the template (summed over vertices): neighbouring vertices move alike.
-    w_task: weight of the predictor's cross-entropy.
+    w_task: weight of the predictor's cross-entropy. latent_noise: standard deviation of the Gaussian
+    noise added to z_T (in [-1, 1]) before the decoder and the predictor in training.
     """
 
     sil_sigma: float = 1e-4
     sil_views: int = 1
     mu_laplacian: float = 0.5
     w_task: float = 1.0
+    latent_noise: float = 0.1
 
 
 @dataclass
@@ -79,8 +81,8 @@ class TrainConfig:
     recon_steps: int = 10000
     driven_steps: int = 5000
     unaware_steps: int = 5000
-    recon_budget_s: float = 1500.0
-    driven_budget_s: float = 1320.0
+    recon_budget_s: float = 1200.0
+    driven_budget_s: float = 1620.0
     unaware_budget_s: float = 480.0
     val_every: int = 500
     val_instances: int = 400
@@ -88,7 +90,7 @@ class TrainConfig:
     grad_clip: float = 5.0
     threads: int = 1
     seed: int = 0
-    train_instances: int = 0  # 0 = all
+    train_instances: int = 10000  # the first N training instances (0 = all)
 
 
 @dataclass
@@ -165,6 +167,7 @@ def _gpu() -> ToolSynthConfig:
             unaware_budget_s=1e9,
             threads=8,
             val_instances=2000,
+            train_instances=0,
         ),
     )
 

@@ -6,6 +6,8 @@ until sigma reaches ``threshold``; the mesh psi'(z_T) is the imagined tool. Each
 its own z_T and stops on its own (the optimiser is elementwise, so a batch gives the same result as one
 instance at a time).
 
+z_T stays inside the cube [-1, 1]^D where psi's latents live (each step is clamped to it).
+
 Random walk (the thesis's baseline): the same loop, but each step is a draw from an isotropic Gaussian
 with mean 0 whose per-dimension spread is the size of the step the gradient method would take there
 (|eta * gradient| for ``sgd``; Adam's step size for ``adam``), so both move at the same speed.
@@ -123,7 +125,7 @@ def imagine_latents(
         delta = _step_sizes(g, state, cfg, active)
         if random_walk:
             delta = torch.randn(z.shape, generator=generator) * delta.abs()
-        z = torch.where(active[:, None], z - delta, z)
+        z = torch.where(active[:, None], (z - delta).clamp(-1.0, 1.0), z)  # the latent cube of psi
         steps += active.long()
         if record:
             path.append(z[0].clone())

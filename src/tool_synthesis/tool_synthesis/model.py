@@ -41,7 +41,12 @@ class TaskEncoder(nn.Module):
 
 
 class ToolEncoder(nn.Module):
-    """psi: (B, 4, R, R) RGB + silhouette in [0, 1] -> z_T (B, z_tool)."""
+    """psi: (B, 4, R, R) RGB + silhouette in [0, 1] -> z_T (B, z_tool) in the cube [-1, 1]^z_tool (tanh).
+
+    A bounded latent space: imagination stays inside the same cube (imagine.py clamps to it), and
+    training adds noise to z_T (LossConfig.latent_noise), so the decoder and the predictor are trained on
+    a neighbourhood of every tool's latent rather than on isolated points.
+    """
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -60,7 +65,7 @@ class ToolEncoder(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
-        return self.net(image)
+        return torch.tanh(self.net(image))
 
 
 def uniform_laplacian(n_vertices: int, faces: np.ndarray) -> torch.Tensor:

@@ -121,14 +121,19 @@ def make_batch(t: Tensors, idx: torch.Tensor, view: torch.Tensor, sil_views: int
 
 
 # --- one training step per stage --------------------------------------------------------------------
+def noisy(z: torch.Tensor, cfg: ToolSynthConfig) -> torch.Tensor:
+    """z_T with the training noise (LossConfig.latent_noise)."""
+    return z + cfg.loss.latent_noise * torch.randn_like(z) if cfg.loss.latent_noise > 0 else z
+
+
 def recon_step(model: ToolSynthesisModel, b: Batch, cfg: ToolSynthConfig) -> tuple[torch.Tensor, dict]:
-    z = model.encode_tool(b.tool)
+    z = noisy(model.encode_tool(b.tool), cfg)
     verts = model.decode(z)
     return reconstruction_loss(model, verts, b.axes, b.centers, b.sil, cfg.loss)
 
 
 def driven_step(model: ToolSynthesisModel, b: Batch, cfg: ToolSynthConfig) -> tuple[torch.Tensor, dict]:
-    z = model.encode_tool(b.tool)
+    z = noisy(model.encode_tool(b.tool), cfg)
     l_rec, info = reconstruction_loss(model, model.decode(z), b.axes, b.centers, b.sil, cfg.loss)
     l_task = F.cross_entropy(model.logits(model.encode_task(b.task), z), b.label)
     info["task"] = float(l_task.detach())
@@ -137,7 +142,7 @@ def driven_step(model: ToolSynthesisModel, b: Batch, cfg: ToolSynthConfig) -> tu
 
 def unaware_step(model: ToolSynthesisModel, b: Batch, cfg: ToolSynthConfig) -> tuple[torch.Tensor, dict]:
     with torch.no_grad():
-        z = model.encode_tool(b.tool)  # the frozen tool model (eval mode)
+        z = noisy(model.encode_tool(b.tool), cfg)  # the frozen tool model (eval mode)
     l_task = F.cross_entropy(model.logits(model.encode_task(b.task), z), b.label)
     return l_task, {"task": float(l_task.detach())}
 
