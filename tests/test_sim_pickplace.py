@@ -9,8 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from sim_bridge.core import CameraConfig, FailureReason, SimConfig, Workcell
-from sim_bridge.core import pickplace
+from sim_bridge.core import CameraConfig, FailureReason, SimConfig, Workcell, pickplace
 from sim_bridge.core.pickplace import Box
 from workcell.geometry import quaternion_from_yaw, yaw_of_quaternion
 from workcell.records import Pose
