@@ -3,7 +3,9 @@
 Subscribes with the QoS the publishers offer (reliable only where offered, transient local
 for /tf_static), writes the serialised messages as received, and closes the bag cleanly on
 Ctrl-C / SIGTERM (or after --duration). A bag whose recorder was killed is rebuilt with
-`workcell bag recover DIR`; at most the last --flush-interval seconds are lost.
+`workcell bag recover DIR`; at most the last --flush-interval seconds are lost. On a full
+disk, or with --max-bytes, the recorder stops by itself: the bag ends at its last closed chunk
+(readable as it is), the reason is printed in one line and the exit code is 1.
 
     workcell record -o bags/run1 --all --exclude '^/rosout'
     workcell record -o bags/cam /camera/camera/color/image_raw /tf_static --zstd
@@ -28,6 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="close a chunk at least this often, seconds (the loss bound on a crash)")
     parser.add_argument("--fsync", action="store_true", help="fsync every chunk (survives power loss)")
     parser.add_argument("--queue-depth", type=int, default=d.queue_depth, help="subscription history depth")
+    parser.add_argument("--max-bytes", type=int, default=0, metavar="N",
+                        help="stop once the bag file would grow past N bytes (0: until the disk is full)")
     parser.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: until Ctrl-C)")
     parser.add_argument("--status-file", default="", help="JSON counts file, rewritten after every chunk")
     parser.add_argument("--stats-period", type=float, default=d.stats_period_s, help="log counts every N s (0: never)")
@@ -48,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         queue_depth=args.queue_depth,
         status_file=args.status_file,
         stats_period_s=args.stats_period,
+        max_bytes=args.max_bytes,
     )
     cfg.validate()
     apply_ros_environment()

@@ -9,10 +9,12 @@ BagWriter, no rclpy). The node
 - subscribes with ``raw=True``: the CDR bytes go to the bag as received;
 - with ``all``, picks up topics that appear later (checked every ``discovery_period_s``);
 - counts received / written / dropped messages and logs them every ``stats_period_s``;
-- on SIGINT/SIGTERM stops cleanly: the queue is drained and the bag closed (metadata.yaml).
+- on SIGINT/SIGTERM stops cleanly: the queue is drained and the bag closed (metadata.yaml);
+- on a full disk (or past ``max_bytes``) stops too: the bag ends at its last closed chunk, readable,
+  and the node raises RecorderStopped with the reason in one line (``workcell record`` exits 1).
 
 Parameters (ROS): output, topics, all, exclude, zstd, chunk_size, flush_interval,
-queue_depth, status_file. ``workcell record`` sets them from its command line.
+queue_depth, status_file, max_bytes. ``workcell record`` sets them from its command line.
 """
 
 from __future__ import annotations
@@ -69,6 +71,8 @@ class RecorderConfig:
     """If set, a JSON file with the counts, rewritten after each chunk (tests, benchmarks)."""
     include_hidden: bool = False
     """Also record hidden topics (a path component starting with '_') with ``all_topics``."""
+    max_bytes: int = 0
+    """Stop once the bag file would grow past this many bytes (0: until the disk is full)."""
 
     def validate(self) -> None:
         if not self.topics and not self.all_topics:
@@ -84,6 +88,12 @@ class RecorderConfig:
             raise ConfigError("flush_interval must be > 0")
         if self.queue_depth < 1:
             raise ConfigError("queue_depth must be >= 1")
+        if self.max_bytes and self.max_bytes < 65536:
+            raise ConfigError(f"max_bytes must be 0 (no limit) or at least 65536, got {self.max_bytes}")
+
+
+class RecorderStopped(BagError):
+    """The recorder stopped before it was asked to: the disk is full or the size limit was reached."""
 
 
 def default_output() -> str:
@@ -112,6 +122,7 @@ class RecorderNode(Node):
                 flush_interval_s=cfg.flush_interval_s,
                 compression="zstd" if cfg.zstd else "none",
                 fsync=cfg.fsync,
+                max_bytes=cfg.max_bytes,
             ),
             max_queue_bytes=cfg.max_queue_bytes,
             status_file=cfg.status_file or None,
@@ -123,6 +134,7 @@ class RecorderNode(Node):
         )
         self._discover()
         self.create_timer(cfg.discovery_period_s, self._discover)
+        self.create_timer(0.1, self._check_stopped)
         if cfg.stats_period_s > 0:
             self.create_timer(cfg.stats_period_s, self._log_stats)
         self._t0 = time.monotonic()
@@ -155,6 +167,7 @@ class RecorderNode(Node):
             queue_depth=int(p("queue_depth", base.queue_depth, "subscription history depth")),
             stats_period_s=float(p("stats_period", base.stats_period_s, "log counts this often, s (0: never)")),
             status_file=str(p("status_file", base.status_file, "JSON file with the counts, rewritten per chunk")),
+            max_bytes=int(p("max_bytes", base.max_bytes, "stop once the bag file would pass this size (0: no limit)")),
             discovery_period_s=base.discovery_period_s,
             max_queue_bytes=base.max_queue_bytes,
             include_hidden=base.include_hidden,
@@ -246,6 +259,11 @@ class RecorderNode(Node):
         if (topic, key) not in self._warned:
             self._warned.add((topic, key))
             self.get_logger().warning(text)
+
+    def _check_stopped(self) -> None:
+        if self.session.stopped.is_set():
+            self.get_logger().error(f"recording stopped: {self.session.stop_reason}")
+            raise RecorderStopped(f"recording stopped: {self.session.stop_reason}")
 
     def _log_stats(self) -> None:
         if self.session.error is not None:

@@ -5,6 +5,10 @@ return; this thread writes the bag, closes a chunk at least every ``flush_interv
 (bounded loss on a crash) and keeps the counts. Callbacks never block on disk I/O. The
 queue is bounded in bytes (``max_queue_bytes``): beyond it messages are dropped and
 counted, never silently. Pure Python: no rclpy (the node is in recorder_node.py).
+
+A full disk (ENOSPC, EFBIG past a file-size limit) or the bag's ``max_bytes`` limit stops the
+session: the bag is ended at its last closed chunk (or closed as usual at the size limit), later
+messages are dropped and counted, and ``stop_reason`` says why in one line; the recorder then exits.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from workcell.bags.writer import BagWriter, BagWriterConfig, TopicInfo
+from workcell.bags.writer import BagFullError, BagWriter, BagWriterConfig, TopicInfo
 from workcell.errors import BagError
 
 
@@ -74,6 +78,9 @@ class RecordingSession:
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
+        self._stop_reason = ""
+        self.stopped = threading.Event()
+        """Set when a full disk or the size limit ended the bag (see ``stop_reason``)."""
         self._closed = False
 
     # --- lifecycle -------------------------------------------------------------------
@@ -101,12 +108,20 @@ class RecordingSession:
             self.bag.close()
         except OSError as exc:
             self._error = self._error or exc
+        if self.stopped.is_set():
+            self._write_status(final=True)
+            return self.stats
         self.stats.flushed_messages = self.bag.messages_flushed
         self.stats.flushed = dict(self.bag.flushed_counts)
         self._write_status(final=True)
         if self._error is not None:
             raise BagError(f"{self.bag.path}: writing the bag failed: {self._error}") from None
         return self.stats
+
+    @property
+    def stop_reason(self) -> str:
+        """Why the session stopped writing before it was closed (empty while it writes)."""
+        return self._stop_reason
 
     @property
     def error(self) -> BaseException | None:
@@ -127,7 +142,7 @@ class RecordingSession:
         n = len(data)
         with self._lock:
             self.stats.received[topic] = self.stats.received.get(topic, 0) + 1
-            if self._queued_bytes + n > self.max_queue_bytes:
+            if self.stopped.is_set() or self._queued_bytes + n > self.max_queue_bytes:
                 self.stats.dropped_queue_full[topic] = self.stats.dropped_queue_full.get(topic, 0) + 1
                 return False
             self._queued_bytes += n
@@ -165,8 +180,33 @@ class RecordingSession:
                         self.stats.flushed = dict(bag.flushed_counts)
                     self.stats.chunks += 1
                     self._write_status()
+        except BagFullError as exc:
+            self._stop(str(exc), self.bag.close)
+        except OSError as exc:
+            what = os.strerror(exc.errno) if exc.errno else str(exc)
+            self._stop(f"{self.bag.path}: cannot write the bag: {what}", self.bag.end_at_last_chunk)
         except BaseException as exc:  # noqa: BLE001 - re-raised in close()
             self._error = exc
+
+    def _stop(self, reason: str, end_bag) -> None:  # noqa: ANN001
+        """End the bag after a full disk / the size limit and say what it holds."""
+        try:
+            end_bag()
+        except OSError as exc:
+            reason += f"; ending the bag failed too ({exc.strerror}): `workcell bag recover` it"
+        self.stats.flushed_messages = self.bag.messages_flushed
+        self.stats.flushed = dict(self.bag.flushed_counts)
+        self._stop_reason = f"{reason}; the bag holds the {self.bag.messages_flushed} messages written before"
+        self.stopped.set()
+        with self._lock:
+            self._queued_bytes = 0
+        while True:  # what is still queued is lost: count it, free it
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            if item is not _STOP and item[0] == "msg":
+                self.stats.dropped_queue_full[item[1]] = self.stats.dropped_queue_full.get(item[1], 0) + 1
 
     def _write_status(self, final: bool = False) -> None:
         if self.status_file is None:

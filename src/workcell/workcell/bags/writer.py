@@ -17,12 +17,20 @@ the last ``chunk_size`` bytes, whichever is reached first. ``workcell bag recove
 the bag from the chunks that made it to disk. ``fsync`` also pushes each closed chunk
 through the OS cache (power loss), at some cost in throughput.
 
+A full disk: every write either writes all of its bytes or raises (ENOSPC, or EFBIG past a
+file-size limit); ``end_at_last_chunk()`` then cuts the file back to the end of the last closed
+chunk and ends it with a footer (no summary: readers scan the chunks), so the bag up to there
+stays readable without a recovery. ``max_bytes`` stops a bag before it grows past a size, with
+room kept for the summary (``BagFullError``; the bag is then closed as usual).
+
 Pure Python (mcap + PyYAML): no rclpy.
 """
 
 from __future__ import annotations
 
+import errno
 import os
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +39,8 @@ from typing import Any
 import mcap.writer
 import yaml
 import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.records import Channel, ChunkIndex, DataEnd, Footer, Schema
 from mcap.writer import CompressionType, Writer
 
 from workcell.bags.msgdefs import MessageDefinition, message_definition, type_hash
@@ -80,6 +90,90 @@ class BagWriterConfig:
     Truncation is detected without it; with it, recovery also stops at a corrupted chunk."""
     overwrite: bool = False
     """Replace an existing bag directory instead of refusing."""
+    max_bytes: int = 0
+    """Refuse a message (BagFullError) that would take the .mcap file past this size with its summary
+    (0: no limit)."""
+
+
+class BagFullError(BagError):
+    """The bag reached its ``max_bytes`` size limit: nothing more is written to it."""
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+_OP_CHUNK, _OP_MESSAGE_INDEX = 0x06, 0x07
+
+
+def _chunk_index(writes: list[tuple[int, int, bytes]]) -> ChunkIndex | None:
+    """The ChunkIndex of a chunk from the writes that put it on disk (its Chunk record, then its
+    MessageIndex records), as mcap's Writer puts it into the summary."""
+    chunk = next((w for w in writes if w[2][0] == _OP_CHUNK), None)
+    if chunk is None:
+        return None
+    offset, length, head = chunk
+    start, end, uncompressed = struct.unpack_from("<QQQ", head, 9)
+    (n,) = struct.unpack_from("<I", head, 37)
+    compression = head[41 : 41 + n].decode()
+    (compressed,) = struct.unpack_from("<Q", head, 41 + n)
+    offsets: dict[int, int] = {}
+    index_length = 0
+    for w_offset, _length, data in writes:
+        pos = 0
+        while pos < len(data) and data[pos] == _OP_MESSAGE_INDEX:
+            (size,) = struct.unpack_from("<Q", data, pos + 1)
+            (channel,) = struct.unpack_from("<H", data, pos + 9)
+            offsets[channel] = w_offset + pos
+            pos += 9 + size
+            index_length += 9 + size
+    return ChunkIndex(
+        message_start_time=start,
+        message_end_time=end,
+        chunk_start_offset=offset,
+        chunk_length=length,
+        message_index_offsets=offsets,
+        message_index_length=index_length,
+        compression=compression,
+        compressed_size=compressed,
+        uncompressed_size=uncompressed,
+    )
+
+
+class _WholeWrites:
+    """The .mcap output: unbuffered, and ``write`` writes all of its bytes or raises OSError. A short
+    write (the disk or the file-size limit reached mid-write) is never taken for a whole one, and no
+    buffered bytes are left to land after a failure; ``tell`` counts the bytes really written."""
+
+    def __init__(self, path: Path) -> None:
+        self._f = open(path, "wb", buffering=0)  # noqa: SIM115 (closed in close())
+        self._pos = 0
+        self.capture: list[tuple[int, int, bytes]] | None = None
+        """While a list: (offset, length, bytes) of each write, a chunk record's only up to its data."""
+
+    def write(self, data: bytes | memoryview) -> int:
+        view = memoryview(data).cast("B")
+        if self.capture is not None and view.nbytes:
+            head = view[:64] if view[0] == _OP_CHUNK else view
+            self.capture.append((self._pos, view.nbytes, bytes(head)))
+        while view.nbytes:
+            n = self._f.write(view)
+            if not n:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            self._pos += n
+            view = view[n:]
+        return len(data)
+
+    def tell(self) -> int:
+        return self._pos
+
+    def flush(self) -> None:
+        pass
+
+    def fileno(self) -> int:
+        return self._f.fileno()
+
+    def close(self) -> None:
+        self._f.close()
 
 
 @dataclass
@@ -134,6 +228,12 @@ class BagWriter:
         self.flushed_counts: dict[str, int] = {}
         self.chunks_closed = 0
         """The same, per topic."""
+        self._schema_bytes = 0
+        self._records: dict[str, tuple[Schema, Channel]] = {}
+        self._chunk_indexes: list[ChunkIndex] = []
+        self.bytes_flushed = 0
+        """Size of the file up to the end of the last closed chunk."""
+        self._flushed_span: tuple[int | None, int | None] = (None, None)
         self.file_name = file_name or f"{self.path.name}_0.mcap"
 
     # --- lifecycle -------------------------------------------------------------------
@@ -152,7 +252,7 @@ class BagWriter:
                 self.path.unlink()
         try:
             self.path.mkdir(parents=True, exist_ok=True)
-            self._stream = open(self.path / self.file_name, "wb")  # noqa: SIM115 (closed in close())
+            self._stream = _WholeWrites(self.path / self.file_name)
         except OSError as exc:
             raise BagError(f"{self.path}: cannot create bag: {exc.strerror}") from None
         compression = CompressionType.ZSTD if self.config.compression == "zstd" else CompressionType.NONE
@@ -162,6 +262,7 @@ class BagWriter:
         )
         self._writer.start(profile="ros2", library=LIBRARY)
         self._stream.flush()
+        self.bytes_flushed = self._stream.tell()
         return self
 
     def __enter__(self) -> BagWriter:
@@ -193,6 +294,7 @@ class BagWriter:
         if not topic.type_description_hash:
             topic.type_description_hash = type_hash(topic.type)
         definition = topic.definition or message_definition(topic.type)
+        self._schema_bytes += len(definition.text)
         if topic.type not in self._schemas:
             self._schemas[topic.type] = self._writer.register_schema(
                 name=topic.type, encoding=definition.encoding, data=definition.text.encode("utf-8")
@@ -210,6 +312,21 @@ class BagWriter:
         )
         self._topics[topic.name] = topic
         self._counts[topic.name] = 0
+        self._records[topic.name] = (
+            Schema(
+                id=self._schemas[topic.type],
+                name=topic.type,
+                encoding=definition.encoding,
+                data=definition.text.encode("utf-8"),
+            ),
+            Channel(
+                id=self._channels[topic.name],
+                topic=topic.name,
+                message_encoding=topic.serialization_format,
+                metadata=metadata,
+                schema_id=self._schemas[topic.type],
+            ),
+        )
 
     def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         """Append one serialised message (bytes as received) to ``topic``."""
@@ -218,6 +335,9 @@ class BagWriter:
         channel = self._channels.get(topic)
         if channel is None:
             raise BagError(f"topic {topic!r} was not added to the bag")
+        limit = self.config.max_bytes
+        if limit and self._stream.tell() + self._open_bytes + len(data) + 64 + self._summary_reserve() > limit:
+            raise BagFullError(f"{self.path}: size limit of {limit} bytes reached")
         self._writer.add_message(
             channel_id=channel,
             log_time=int(log_time_ns),
@@ -234,10 +354,22 @@ class BagWriter:
         if self._open_bytes > self.config.chunk_size:
             self.flush()
 
+    def _summary_reserve(self) -> int:
+        """Bytes kept free under ``max_bytes`` for what close() writes: the summary (schemas, channels,
+        chunk and message indexes, statistics), the rosbag2 metadata record and the footer."""
+        return (
+            16384
+            + 2 * self._schema_bytes
+            + 4096 * len(self._topics)
+            + (self.chunks_closed + 1) * (96 + 24 * len(self._topics))
+        )
+
     def _on_chunk_closed(self) -> None:
         self._stream.flush()
         if self.config.fsync:
             os.fsync(self._stream.fileno())
+        self.bytes_flushed = self._stream.tell()
+        self._flushed_span = (self._start, self._end)
         self.messages_flushed = self.message_count
         self.flushed_counts = dict(self._counts)
         self.chunks_closed += 1
@@ -249,7 +381,14 @@ class BagWriter:
         """Close the open chunk and push it to the OS (and to disk with ``fsync``)."""
         if self._writer is None or not self._unflushed:
             return
-        self._writer.flush()  # closes the open chunk (public mcap API) and flushes the stream
+        self._stream.capture = []
+        try:
+            self._writer.flush()  # closes the open chunk (public mcap API) and flushes the stream
+        finally:
+            writes, self._stream.capture = self._stream.capture, None
+        index = _chunk_index(writes)
+        if index is not None:
+            self._chunk_indexes.append(index)
         self._on_chunk_closed()
 
     def maybe_flush(self) -> bool:
@@ -298,6 +437,45 @@ class BagWriter:
             "custom_data": {},
             "ros_distro": ROS_DISTRO,
         }
+
+    def end_at_last_chunk(self) -> None:
+        """After a failed write (disk full, file-size limit): end the bag at the last closed chunk.
+
+        The file is cut back to ``bytes_flushed`` (which frees the partial chunk) and ended there with
+        a summary of the closed chunks (their schemas, channels and chunk indexes: readers that need an
+        indexed file open it) and the footer; metadata.yaml lists what the closed chunks hold. The
+        messages after the last closed chunk are lost. Raises OSError if even that cannot be written."""
+        if self._stream is None:
+            return
+        self._writer = None
+        try:
+            self._stream.close()
+        except OSError:
+            pass
+        self._stream = None
+        self._counts = {t: n for t, n in self.flushed_counts.items() if n}
+        self._topics = {t: info for t, info in self._topics.items() if t in self._counts}
+        rb = RecordBuilder()
+        DataEnd(data_section_crc=0).write(rb)
+        summary_start = self.bytes_flushed + rb.count
+        for schema in {self._records[t][0].id: self._records[t][0] for t in self._topics}.values():
+            schema.write(rb)
+        for t in self._topics:
+            self._records[t][1].write(rb)
+        for index in self._chunk_indexes:
+            index.write(rb)
+        Footer(summary_start=summary_start, summary_offset_start=0, summary_crc=0).write(rb)
+        rb.write(MCAP_MAGIC)
+        with open(self.path / self.file_name, "r+b") as f:
+            f.truncate(self.bytes_flushed)
+            f.seek(self.bytes_flushed)
+            f.write(rb.end())
+            f.flush()
+            if self.config.fsync:
+                os.fsync(f.fileno())
+        self._start, self._end = self._flushed_span
+        self.messages_flushed = self.message_count
+        write_metadata_yaml(self.path, self.metadata())
 
     def close(self) -> None:
         """Finish the MCAP file (summary, indexes) and write metadata.yaml."""
