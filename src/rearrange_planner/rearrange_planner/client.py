@@ -97,12 +97,25 @@ class StackClient:
                     raise WorkcellError(f"timed out after {timeout_s:.0f} s waiting for {what}")
                 time.sleep(0.2)
 
-    def _call(self, cli, req, timeout_s: float):  # noqa: ANN001, ANN202
+    def _call(self, cli, req, timeout_s: float, server_wait_s: float = 5.0):  # noqa: ANN001, ANN202
+        """One service call. Fails with a WorkcellError, never hangs: when no server offers the service
+        within ``server_wait_s``, when the server goes away before answering (its process died), or
+        after ``timeout_s``."""
+        if not cli.wait_for_service(timeout_sec=min(server_wait_s, timeout_s)):
+            raise WorkcellError(f"no server offers {cli.srv_name} (is its node running?)")
         fut = cli.call_async(req)
         done = threading.Event()
         fut.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout_s):
-            raise WorkcellError(f"no answer from {cli.srv_name} within {timeout_s:.0f} s")
+        deadline = time.monotonic() + timeout_s
+        gone = 0  # consecutive polls without a server in the graph (one is not enough under load)
+        while not done.wait(0.25):
+            gone = 0 if cli.service_is_ready() else gone + 1
+            if gone >= 3:
+                cli.remove_pending_request(fut)
+                raise WorkcellError(f"the server of {cli.srv_name} went away before answering (its node stopped)")
+            if time.monotonic() > deadline:
+                cli.remove_pending_request(fut)
+                raise WorkcellError(f"no answer from {cli.srv_name} within {timeout_s:.0f} s")
         return fut.result()
 
     # --- commands -------------------------------------------------------------------------------

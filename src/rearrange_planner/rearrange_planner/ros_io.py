@@ -108,7 +108,8 @@ class PickPlaceClient:
     the other objects (``obstacles``): all the driver plans from. send_object_id: put the planner's
     object id in the goal (only when the ids are the driver's own names, as with the simulator's
     ground truth, where it names the body the errors are reported on; perception ids are left out).
-    on_feedback: called with each phase.
+    on_feedback: called with each phase. A server that goes away mid-goal (the driver died) ends the
+    wait with an "aborted" outcome as soon as the graph shows it gone; ``timeout_s`` bounds the wait.
     """
 
     def __init__(self, node: Node, action_name: str = C.ACTION_PICK_PLACE, timeout_s: float = 180.0,
@@ -155,8 +156,16 @@ class PickPlaceClient:
             handle.get_result_async().add_done_callback(on_result)
 
         self.client.send_goal_async(goal, feedback_callback=on_fb).add_done_callback(on_goal)
-        if not done.wait(self.timeout_s):
-            return PickPlaceOutcome(False, "aborted", f"no PickPlace result within {self.timeout_s:.0f} s")
+        deadline = time.monotonic() + self.timeout_s
+        gone = 0  # consecutive polls without the server in the graph
+        while not done.wait(0.5):
+            gone = 0 if self.client.server_is_ready() else gone + 1
+            if gone >= 2:
+                # the server died mid-goal (its result never comes): fail now, not at the timeout
+                return PickPlaceOutcome(False, "aborted", f"the PickPlace action server on {self.action_name} "
+                                                          "went away during the goal")
+            if time.monotonic() > deadline:
+                return PickPlaceOutcome(False, "aborted", f"no PickPlace result within {self.timeout_s:.0f} s")
         if box.get("rejected"):
             return PickPlaceOutcome(False, "aborted", "the PickPlace goal was rejected (another motion running?)")
         res = box["result"].result
