@@ -63,9 +63,9 @@ _STATE: dict[str, Any] = {}
 
 
 def _init_worker(kind: str, cfg: Any) -> None:
-    from sim_bridge.core import SimConfig, Workcell
+    from sim_bridge.core import SimConfig
 
-    wc = Workcell(SimConfig(seed=0, **KINDS[kind].sim_options(cfg)))
+    wc = KINDS[kind].new_workcell(SimConfig(seed=0, **KINDS[kind].sim_options(cfg)))
     wc.__enter__()
     _STATE.update(kind=kind, cfg=cfg, wc=wc)
 

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from sim_bridge.datasets.clutter import ClutterConfig, make_clutter
+from sim_bridge.datasets.clutter import catalogue as clutter_catalogue
 from workcell.errors import ConfigError, DatasetError
 
 # --- configs ---------------------------------------------------------------------------------
@@ -268,6 +270,8 @@ class KindSpec:
     config: type
     make: Callable[..., dict]
     description: str
+    objects: Callable[[str], dict] | None = None  # object set -> catalogue; None: the simulator's sets
+    workcell: str = "sim_bridge.core.workcell:Workcell"  # the Workcell class its workers run
 
     def sim_options(self, cfg: Any) -> dict[str, Any]:
         return {}
@@ -275,7 +279,13 @@ class KindSpec:
     def catalogue(self, object_set: str) -> list[str]:
         from sim_bridge.core.catalogue import object_set as _set
 
-        return sorted(_set(object_set))
+        return sorted((self.objects or _set)(object_set))
+
+    def new_workcell(self, sim_cfg: Any) -> Any:
+        import importlib
+
+        module, _, name = self.workcell.partition(":")
+        return getattr(importlib.import_module(module), name)(sim_cfg)
 
 
 KINDS: dict[str, KindSpec] = {
@@ -283,6 +293,13 @@ KINDS: dict[str, KindSpec] = {
     "pairs": KindSpec(PairsConfig, make_pairs, "two tabletop scenes of the same objects in new places (matching)"),
     "pushing": KindSpec(PushingConfig, make_pushing, "20-frame 128x128 Panda pushing videos (APEX, P2D-like)"),
     "video3d": KindSpec(Video3DConfig, make_video3d, "RGB-D pushing videos, optional extra views (ObPose video)"),
+    "clutter": KindSpec(
+        ClutterConfig,
+        make_clutter,
+        "640x480 4-view workcell scenes of 2-12 touching, stacked, textured objects (6-12 on test)",
+        objects=clutter_catalogue,
+        workcell="sim_bridge.datasets.clutter:ClutterWorkcell",
+    ),
 }
 
 

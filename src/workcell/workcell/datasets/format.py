@@ -31,7 +31,13 @@ DONE_MARKER = "DONE"
 META_FILE = "meta.json"
 
 # kind -> file prefix
-PREFIX: dict[str, str] = {"tabletop": "scene", "pairs": "pair", "pushing": "video", "video3d": "video"}
+PREFIX: dict[str, str] = {
+    "tabletop": "scene",
+    "pairs": "pair",
+    "pushing": "video",
+    "video3d": "video",
+    "clutter": "scene",
+}
 
 # kind -> (key -> description); checked by the loader and the tests
 KEYS: dict[str, dict[str, str]] = {
@@ -77,6 +83,12 @@ KEYS["video3d"] = {
     },
     "K": "(V, 3, 3) float64",
     "T_world_camera": "(V, 4, 4) float64",
+}
+# clutter: tabletop scenes at 640x480 with 2-12 touching objects and the robot in view, plus contact facts
+KEYS["clutter"] = {
+    **KEYS["tabletop"],
+    "contacts": "(n, n) bool object pairs in contact after settling",
+    "on_table": "(n,) bool objects touching the table (the others rest on objects only)",
 }
 # pairs: two tabletop scenes of the same objects in new places; keys of tabletop prefixed a_ / b_
 KEYS["pairs"] = {

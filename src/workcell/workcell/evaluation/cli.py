@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         options = parse_options(args.option)
         pipeline = make_pipeline(args.pred, **options)
         opts = EvalOptions(view=args.view, figures=args.figures, progress=not args.no_progress)
-        if ds.kind == "tabletop" and args.pred in THESIS_BOX_OPTIONS:
+        if ds.kind in ("tabletop", "clutter") and args.pred in THESIS_BOX_OPTIONS:
             # the thesis's box from the same model and frames, scored beside the pipeline's own boxes
             variant = {k: v for k, v in options.items() if k != "reconstruct"} | THESIS_BOX_OPTIONS[args.pred]
             opts.box_variants["thesis_box"] = make_pipeline(args.pred, **variant)

@@ -327,6 +327,7 @@ def evaluate_video(ds: DatasetSplit, pipeline, opts: EvalOptions) -> EvalResult:
 
 EVALUATORS: dict[str, Callable[[DatasetSplit, Any, EvalOptions], EvalResult]] = {
     "tabletop": evaluate_tabletop,
+    "clutter": evaluate_tabletop,  # the tabletop format at 640x480
     "pairs": evaluate_pairs,
     "pushing": evaluate_video,
     "video3d": evaluate_video,
