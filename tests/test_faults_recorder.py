@@ -26,7 +26,7 @@ def _file_size_limit() -> None:
     resource.setrlimit(resource.RLIMIT_FSIZE, (LIMIT, resource.RLIM_INFINITY))
 
 
-@pytest.mark.parametrize("target", ["file_size_limit", "max_bytes"])
+@pytest.mark.parametrize("target", ["file_size_limit", pytest.param("max_bytes", marks=pytest.mark.faults_full)])
 def test_disk_full_stops_the_recorder_cleanly_with_a_readable_bag(tmp_path: Path, target: str) -> None:
     """After the disk fills up, the recorder stops by itself with exit code 1 and one line saying why; the bag holds
     an unbroken run of frames from the first one and opens as it is (no `workcell bag recover`) in rosbags, the MCAP

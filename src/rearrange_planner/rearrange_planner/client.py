@@ -109,7 +109,10 @@ class StackClient:
         deadline = time.monotonic() + timeout_s
         gone = 0  # consecutive polls without a server in the graph (one is not enough under load)
         while not done.wait(0.25):
-            gone = 0 if cli.service_is_ready() else gone + 1
+            try:
+                gone = 0 if cli.service_is_ready() else gone + 1
+            except RuntimeError:  # rclpy's RCLError: this node is shutting down
+                raise WorkcellError(f"the client stopped while waiting for {cli.srv_name}") from None
             if gone >= 3:
                 cli.remove_pending_request(fut)
                 raise WorkcellError(f"the server of {cli.srv_name} went away before answering (its node stopped)")

@@ -159,7 +159,10 @@ class PickPlaceClient:
         deadline = time.monotonic() + self.timeout_s
         gone = 0  # consecutive polls without the server in the graph
         while not done.wait(0.5):
-            gone = 0 if self.client.server_is_ready() else gone + 1
+            try:
+                gone = 0 if self.client.server_is_ready() else gone + 1
+            except RuntimeError:  # rclpy's RCLError: this node is shutting down
+                return PickPlaceOutcome(False, "aborted", "the planner is shutting down")
             if gone >= 2:
                 # the server died mid-goal (its result never comes): fail now, not at the timeout
                 return PickPlaceOutcome(False, "aborted", f"the PickPlace action server on {self.action_name} "
