@@ -3,6 +3,7 @@
 #
 #   scripts/reproduce_models.sh apex        # models/apex_cpu: 60 min + 56 min of training (one core)
 #   scripts/reproduce_models.sh dreamup3d   # models/dreamup3d_cpu: 75 min + 40 min of training (one core)
+#   scripts/reproduce_models.sh dreamup3d_clutter  # models/dreamup3d_clutter_cpu: 6 h of training (one core), resumable
 #   scripts/reproduce_models.sh tool_synthesis  # models/tool_synthesis_cpu: 55 min of training (one core), then Table 3.1
 #   scripts/reproduce_models.sh --help
 #
@@ -21,7 +22,7 @@
 # (benchmarks/results/apex_step_time_xeon.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'; }
 [[ $# -eq 1 ]] || { usage; exit 2; }
 WC=.venv/bin/workcell
 PY=.venv/bin/python
@@ -76,6 +77,21 @@ case "$1" in
       --data data/tabletop --command "scripts/reproduce_models.sh dreamup3d"
     $WC evaluate data/tabletop --pred dreamup3d --option checkpoint=models/dreamup3d_cpu_repro/model.pt --option reconstruct=true \
       --split test -o reports/repro_dreamup3d_tabletop_test
+    ;;
+  dreamup3d_clutter)
+    [[ -f data/clutter/test/DONE ]] || $WC dataset generate clutter --out data/clutter --split all --workers 2
+    # the clutter_cpu preset stops at its budget of 6 h of training wall time over all chunks; run again (or
+    # copy runs/dreamup3d_clutter_cpu/last.pt and log.jsonl to another machine) to continue where a chunk ended
+    OUT=runs/dreamup3d_clutter_cpu
+    $WC train dreamup3d --config clutter_cpu --data data/clutter --out $OUT --workers 1 --threads 1 --resume
+    # the shipped checkpoint is the best by validation ARI-FG (val split, view 0, 20 scenes)
+    $PY -m dreamup3d_perception.card --run $OUT --which best --out models/dreamup3d_clutter_cpu_repro \
+      --data data/clutter --kind clutter --command "scripts/reproduce_models.sh dreamup3d_clutter"
+    $WC evaluate data/clutter --pred dreamup3d --option checkpoint=models/dreamup3d_clutter_cpu_repro/model.pt \
+      --split test -o reports/repro_dreamup3d_clutter_test
+    $PY -m dreamup3d_perception.card --run $OUT --which best --out models/dreamup3d_clutter_cpu_repro --no-weights \
+      --data data/clutter --kind clutter --command "scripts/reproduce_models.sh dreamup3d_clutter" \
+      --eval reports/repro_dreamup3d_clutter_test
     ;;
   tool_synthesis)
     # 16,000 / 800 / 1,250 instances (about 8 min, 3 min and 2 min on one core; no simulator)

@@ -46,8 +46,10 @@ PACKAGES: dict[str, tuple[Callable[[str], dict[str, Any]], Callable[[dict[str, A
 
 
 def _package(model_dir: Path) -> tuple[str, str]:
-    """models/dreamup3d_cpu -> ("dreamup3d", "cpu")."""
-    package, _, preset = model_dir.name.rpartition("_")
+    """models/dreamup3d_cpu -> ("dreamup3d", "cpu"); models/dreamup3d_clutter_cpu -> ("dreamup3d", "clutter_cpu")."""
+    known = [p for p in PACKAGES if model_dir.name.startswith(p + "_")]
+    package = max(known, key=len) if known else model_dir.name.rpartition("_")[0]
+    preset = model_dir.name[len(package) + 1 :]
     assert package in PACKAGES, (
         f"{model_dir.name}: no package registered for it in {__file__} (known: {', '.join(PACKAGES)})"
     )

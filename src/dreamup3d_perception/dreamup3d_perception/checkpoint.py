@@ -12,7 +12,7 @@ from typing import Any
 
 import torch
 
-from dreamup3d_perception.config import DreamUp3DConfig, check_compatible, get_preset
+from dreamup3d_perception.config import PRESETS, DreamUp3DConfig, check_compatible, get_preset
 from dreamup3d_perception.model import DreamUp3D
 from workcell.errors import CheckpointError
 from workcell.paths import package_share
@@ -57,8 +57,9 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     return payload
 
 
-def load_model(path: str | Path | None = None, preset: str | None = None, overrides: dict[str, Any] | None = None
-               ) -> DreamUp3D:
+def load_model(
+    path: str | Path | None = None, preset: str | None = None, overrides: dict[str, Any] | None = None
+) -> DreamUp3D:
     """Build the model from a checkpoint; refuse it (CheckpointError) if it does not match its preset.
 
     overrides: inference-only options, e.g. {"object": {"shape_completion": False}} for the ObPose mode.
@@ -66,7 +67,7 @@ def load_model(path: str | Path | None = None, preset: str | None = None, overri
     payload = read_checkpoint(path or default_model_dir())
     cfg = DreamUp3DConfig.from_dict(payload["config"])
     claimed = preset or cfg.preset
-    if claimed in ("cpu", "gpu", "test"):
+    if claimed in PRESETS:
         check_compatible(cfg, get_preset(claimed))
     for sec, vals in (overrides or {}).items():
         sub = getattr(cfg, sec)
@@ -102,7 +103,11 @@ def set_inference_options(path: str | Path, options: dict[str, Any]) -> dict[str
             allowed = ", ".join(sorted(n for _, n in ARCH_EXEMPT))
             raise CheckpointError(f"{name!r} is not an inference option; inference options: {allowed}")
         old = cfg[sec].get(name)
-        if old is not None and not isinstance(value, type(old)) and not (isinstance(old, float) and isinstance(value, int)):
+        if (
+            old is not None
+            and not isinstance(value, type(old))
+            and not (isinstance(old, float) and isinstance(value, int))
+        ):
             raise CheckpointError(f"{name}: expected a {type(old).__name__}, got {value!r}")
         cfg[sec][name] = value
         changed[name] = (old, value)
@@ -120,10 +125,21 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(
         prog="python -m dreamup3d_perception.checkpoint",
-        description="Show a DreamUp3D checkpoint's inference options, or change them (--set); the weights are not touched.")
-    p.add_argument("checkpoint", nargs="?", default=str(default_model_dir()), help="checkpoint file or directory (default: shipped)")
-    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="an inference option (JSON value), e.g. completion_seeds=2; repeatable")
+        description="Show a DreamUp3D checkpoint's inference options, or change them (--set); the weights are not touched.",
+    )
+    p.add_argument(
+        "checkpoint",
+        nargs="?",
+        default=str(default_model_dir()),
+        help="checkpoint file or directory (default: shipped)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="an inference option (JSON value), e.g. completion_seeds=2; repeatable",
+    )
     args = p.parse_args(argv)
     from dreamup3d_perception.config import ARCH_EXEMPT
 

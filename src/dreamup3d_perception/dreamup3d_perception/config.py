@@ -6,7 +6,14 @@ One documented dataclass per component and the named presets in ONE dict (``PRES
   ``train`` section is the final fine-tuning stage (shape voxels jittered, lr 2e-4);
   scripts/reproduce_models.sh gives the first stage's overrides;
 - ``gpu``: the larger, thesis-like network (not trained in this project), otherwise as ``cpu``;
-- ``test``: a shrunk network for the unit tests (a few seconds per step on CPU), otherwise as ``cpu``.
+- ``test``: a shrunk network for the unit tests (a few seconds per step on CPU), otherwise as ``cpu``;
+- ``clutter_cpu``: cluttered tables (the ``clutter`` data: 2-12 touching and stacked objects, textured
+  table, robot in view, 640x480): 12 slots, 1024 foreground points, a colour-aware clustering embedding,
+  a finer background plane, the robot's base cut from the input; 6 hours of one-thread training in resumable
+  chunks (``train.budget_minutes``);
+- ``clutter_gpu``: the larger recipe of the same design for an accelerator;
+- ``clutter_test``: ``clutter_cpu``'s design shrunk for the unit tests (12 slots).
+Every field added for the clutter presets defaults to the ``cpu`` behaviour.
 """
 
 from __future__ import annotations
@@ -36,6 +43,15 @@ class PreprocessConfig:
     dbscan_eps_m: float = 0.02  # DBSCAN noise removal on the foreground (noise label -1 is dropped)
     dbscan_min_points: int = 4
     fg_min_points: int = 30  # fewer foreground points than this = an empty scene
+    robot_base_xyz: tuple[
+        float, ...
+    ] = ()  # world position of the robot base (panda_link0, its static TF); () = no robot cut
+    robot_base_radius_m: float = (
+        0.16  # points within this horizontal distance of the base (link0 of the URDF reaches 0.155 m) ...
+    )
+    robot_base_height_m: float = (
+        0.40  # ... and below this height above the table belong to the robot (links 0-1 reach 0.39 m)
+    )
 
 
 @dataclass
@@ -58,6 +74,10 @@ class SegmentationConfig:
     embed_dim: int = 5  # learned colour-embedding channels (semi-convolution, gate initialised at 0)
     position_scale_m: float = 0.25  # position term of the embedding: (p + offset) / scale
     min_points: int = 20  # slots with fewer (argmax) points are not objects
+    color_gate_init: float = 0.1  # start value of the learned colour-embedding gate g_c
+    rgb_gate_init: float = (
+        0.0  # > 0: the input colour joins the embedding as g_rgb * rgb (a learned gate starting here); 0 = absent
+    )
     scope_eps: float = 1e-6
 
 
@@ -76,12 +96,20 @@ class ObjectConfig:
     box_size_m: float = 0.28  # b of eq. 6.1: side of the cube in which an object GRAF lives
     voxels: int = 8  # S: shape voxels per side (S^3 in the object cube) in training
     voxels_infer: int = 12  # ... and at inference: finer than in training needs a shape-GRAF trained between the voxel centres (train.voxel_jitter)
-    completion_max_dist_m: float = 0.05  # completion voxels farther than this from the observed points are dropped (0 = keep all)
-    occupancy_threshold: float = 0.8  # phi_T of eq. 6.3 for the shape completion (shape-GRAF voxels that join the box search)
-    recon_occupancy_threshold: float = 0.5  # phi_T of the reconstruction (object-GRAF occupancy, `reconstruct`), independent of the completion's
+    completion_max_dist_m: float = (
+        0.05  # completion voxels farther than this from the observed points are dropped (0 = keep all)
+    )
+    occupancy_threshold: float = (
+        0.8  # phi_T of eq. 6.3 for the shape completion (shape-GRAF voxels that join the box search)
+    )
+    recon_occupancy_threshold: float = (
+        0.5  # phi_T of the reconstruction (object-GRAF occupancy, `reconstruct`), independent of the completion's
+    )
     completion_seeds: int = 2  # inference only: shape completions from this many seeds per slot (the IC-SBP seed, the member nearest the slot centroid, then farthest members), occupied voxels united
     box_on_table: bool = True  # add the box cloud's projection onto the table plane (objects rest on it; the geometric baseline's extend_to_table)
     bg_thickness_m: float = 0.008  # the background GRAF is a slab of this half-thickness around the plane
+    bg_plane_res: int = 0  # resolution of the background GRAF's colour plane over the table (0 = plane_res); a textured table needs a finer one
+    box_on_table_max_gap_m: float = 0.0  # > 0: only a slot whose lowest observed point is within this of the table gets the footprint (a stacked object does not); 0 = every slot
     so3_level_train: int = 1  # HEALPix SO(3) grid level in training (576 rotations)
     so3_level_infer: int = 2  # ... and at inference (4,608 rotations), then a local refinement
     box_beta: float = 0.01  # tolerance of the minimum-volume rule
@@ -116,7 +144,9 @@ class TrainConfig:
     n_surface: int = 512  # surface queries per sample, drawn from ALL views of the scene
     n_empty: int = 256  # empty-space queries along camera rays, all views
     n_sparsity: int = 128  # random workspace points for the sparsity loss
-    bf16: bool = True  # autocast the backbone and GRAFs in bf16 on a CPU with native bf16 (workcell.numerics; IC-SBP stays fp32)
+    bf16: bool = (
+        True  # autocast the backbone and GRAFs in bf16 on a CPU with native bf16 (workcell.numerics; IC-SBP stays fp32)
+    )
     threads: int = 1
     seed: int = 0
     val_every_s: float = 300.0
@@ -124,6 +154,9 @@ class TrainConfig:
     val_scenes: int = 20
     grad_clip: float = 5.0
     voxel_jitter: bool = True  # draw the shape voxels uniformly inside their cells each step (not at the centres), so a finer voxels_infer grid can be used
+    budget_minutes: float = 0.0  # > 0: training stops once its wall time over all resumed chunks reaches this
+    cache_depth_stride: int = 1  # the training cache keeps every n-th depth pixel of each view for the free-space tests (640x480 -> 160x120 at 4)
+    rescan_every_s: float = 0.0  # > 0: the training split is re-read this often and scenes written since join the cache
 
 
 @dataclass
@@ -148,8 +181,14 @@ class DreamUp3DConfig:
             for f in dataclasses.fields(DreamUp3DConfig):
                 if f.name == "preset":
                     continue
-                cls = {"preprocess": PreprocessConfig, "backbone": BackboneConfig, "segmentation": SegmentationConfig,
-                       "object": ObjectConfig, "loss": LossConfig, "train": TrainConfig}[f.name]
+                cls = {
+                    "preprocess": PreprocessConfig,
+                    "backbone": BackboneConfig,
+                    "segmentation": SegmentationConfig,
+                    "object": ObjectConfig,
+                    "loss": LossConfig,
+                    "train": TrainConfig,
+                }[f.name]
                 sub = dict(d.get(f.name, {}))
                 for k, v in list(sub.items()):
                     if isinstance(v, list):
@@ -162,10 +201,23 @@ class DreamUp3DConfig:
 
 # Fields that change the network's tensors: a checkpoint must agree on these with the preset it claims.
 ARCH_SECTIONS = ("backbone", "segmentation", "object")
-ARCH_EXEMPT = {("object", "shape_completion"), ("object", "drop_observed"), ("object", "so3_level_infer"),
-               ("object", "voxels_infer"), ("object", "occupancy_threshold"), ("object", "recon_occupancy_threshold"), ("object", "box_on_table"), ("object", "completion_max_dist_m"),
-               ("object", "box_refine_steps"), ("object", "box_beta"),
-               ("object", "completion_seeds"), ("object", "box_rotation_from"), ("segmentation", "min_points")}
+ARCH_EXEMPT = {
+    ("object", "shape_completion"),
+    ("object", "drop_observed"),
+    ("object", "so3_level_infer"),
+    ("object", "voxels_infer"),
+    ("object", "occupancy_threshold"),
+    ("object", "recon_occupancy_threshold"),
+    ("object", "box_on_table"),
+    ("object", "completion_max_dist_m"),
+    ("object", "box_refine_steps"),
+    ("object", "box_beta"),
+    ("object", "completion_seeds"),
+    ("object", "box_rotation_from"),
+    ("segmentation", "min_points"),
+    ("object", "box_on_table_max_gap_m"),
+    ("preprocess", "pixel_stride"),
+}
 
 
 def _cpu() -> DreamUp3DConfig:
@@ -181,10 +233,32 @@ def _gpu() -> DreamUp3DConfig:
         preprocess=PreprocessConfig(n_points=4096, n_bg_points=1024, pixel_stride=1),
         backbone=BackboneConfig(channels=(64, 128, 128, 256), stride=4, n_neighbors=24, out_dim=128),
         segmentation=SegmentationConfig(n_slots=6, embed_dim=8),
-        object=ObjectConfig(feat_dim=64, z_dim=64, e_dim=64, z_bg_dim=32, enc_hidden=256, plane_res=32,
-                            plane_channels=32, dec_hidden=128, voxels=24, voxels_infer=24, so3_level_train=2, so3_level_infer=3),
-        train=TrainConfig(batch_size=8, max_iters=100000, n_surface=4096, n_empty=2048, n_sparsity=1024,
-                          bf16=False, threads=8, val_every_s=1800.0, ckpt_every_s=900.0, val_scenes=200),
+        object=ObjectConfig(
+            feat_dim=64,
+            z_dim=64,
+            e_dim=64,
+            z_bg_dim=32,
+            enc_hidden=256,
+            plane_res=32,
+            plane_channels=32,
+            dec_hidden=128,
+            voxels=24,
+            voxels_infer=24,
+            so3_level_train=2,
+            so3_level_infer=3,
+        ),
+        train=TrainConfig(
+            batch_size=8,
+            max_iters=100000,
+            n_surface=4096,
+            n_empty=2048,
+            n_sparsity=1024,
+            bf16=False,
+            threads=8,
+            val_every_s=1800.0,
+            ckpt_every_s=900.0,
+            val_scenes=200,
+        ),
     )
 
 
@@ -195,14 +269,106 @@ def _test() -> DreamUp3DConfig:
         preprocess=PreprocessConfig(n_points=256, n_bg_points=64, fg_min_points=10),
         backbone=BackboneConfig(channels=(16, 32), stride=4, n_neighbors=8, n_kernel_points=7, out_dim=32),
         segmentation=SegmentationConfig(n_slots=3, embed_dim=3, min_points=5),
-        object=ObjectConfig(feat_dim=16, z_dim=8, e_dim=8, z_bg_dim=4, enc_hidden=32, plane_res=8, plane_channels=4,
-                            dec_hidden=16, voxels=6, voxels_infer=6, so3_level_train=0, so3_level_infer=1, box_refine_steps=1),
-        train=TrainConfig(batch_size=2, lr=2e-3, max_iters=20, n_surface=128, n_empty=64, n_sparsity=32, bf16=False,
-                          val_every_s=1e9, ckpt_every_s=1e9, val_scenes=2),
+        object=ObjectConfig(
+            feat_dim=16,
+            z_dim=8,
+            e_dim=8,
+            z_bg_dim=4,
+            enc_hidden=32,
+            plane_res=8,
+            plane_channels=4,
+            dec_hidden=16,
+            voxels=6,
+            voxels_infer=6,
+            so3_level_train=0,
+            so3_level_infer=1,
+            box_refine_steps=1,
+        ),
+        train=TrainConfig(
+            batch_size=2,
+            lr=2e-3,
+            max_iters=20,
+            n_surface=128,
+            n_empty=64,
+            n_sparsity=32,
+            bf16=False,
+            val_every_s=1e9,
+            ckpt_every_s=1e9,
+            val_scenes=2,
+        ),
     )
 
 
-PRESETS: dict[str, Any] = {"cpu": _cpu, "gpu": _gpu, "test": _test}
+def _clutter_cpu() -> DreamUp3DConfig:
+    # cluttered tables on one CPU thread (docs/dreamup3d.md, Decisions); every field not named here is the cpu preset's
+    return DreamUp3DConfig(
+        preset="clutter_cpu",
+        preprocess=PreprocessConfig(
+            n_points=1024, n_bg_points=512, pixel_stride=4, fg_height_m=0.005, robot_base_xyz=(-0.55, 0.0, 0.0)
+        ),
+        segmentation=SegmentationConfig(n_slots=12, embed_dim=8, color_gate_init=0.5, rgb_gate_init=0.5),
+        object=ObjectConfig(bg_plane_res=64, box_on_table_max_gap_m=0.02, so3_level_infer=1, box_refine_steps=6),
+        train=TrainConfig(
+            lr=3e-4,
+            max_iters=200000,
+            budget_minutes=360.0,
+            ckpt_every_s=300.0,
+            val_every_s=600.0,
+            val_scenes=20,
+            cache_depth_stride=4,
+            rescan_every_s=1200.0,
+            voxel_jitter=True,
+        ),
+    )
+
+
+def _clutter_gpu() -> DreamUp3DConfig:
+    # the clutter design at the gpu preset's sizes
+    g = _gpu()
+    return DreamUp3DConfig(
+        preset="clutter_gpu",
+        preprocess=PreprocessConfig(
+            n_points=4096, n_bg_points=2048, pixel_stride=2, fg_height_m=0.005, robot_base_xyz=(-0.55, 0.0, 0.0)
+        ),
+        backbone=g.backbone,
+        segmentation=SegmentationConfig(n_slots=16, embed_dim=8, color_gate_init=0.5, rgb_gate_init=0.5),
+        object=dataclasses.replace(g.object, bg_plane_res=128, box_on_table_max_gap_m=0.02),
+        train=dataclasses.replace(
+            g.train,
+            budget_minutes=360.0,
+            cache_depth_stride=2,
+            rescan_every_s=1200.0,
+            ckpt_every_s=600.0,
+            val_every_s=900.0,
+            val_scenes=50,
+        ),
+    )
+
+
+def _clutter_test() -> DreamUp3DConfig:
+    # clutter_cpu's design shrunk for the unit tests: 12 slots
+    t = _test()
+    c = _clutter_cpu()
+    return DreamUp3DConfig(
+        preset="clutter_test",
+        preprocess=dataclasses.replace(
+            t.preprocess, fg_height_m=c.preprocess.fg_height_m, robot_base_xyz=c.preprocess.robot_base_xyz
+        ),
+        backbone=t.backbone,
+        segmentation=dataclasses.replace(t.segmentation, n_slots=12, color_gate_init=0.5, rgb_gate_init=0.5),
+        object=dataclasses.replace(t.object, bg_plane_res=16, box_on_table_max_gap_m=0.02),
+        train=dataclasses.replace(t.train, cache_depth_stride=2),
+    )
+
+
+PRESETS: dict[str, Any] = {
+    "cpu": _cpu,
+    "gpu": _gpu,
+    "test": _test,
+    "clutter_cpu": _clutter_cpu,
+    "clutter_gpu": _clutter_gpu,
+    "clutter_test": _clutter_test,
+}
 
 
 def get_preset(name: str) -> DreamUp3DConfig:
@@ -228,4 +394,6 @@ def check_compatible(saved: DreamUp3DConfig, expected: DreamUp3DConfig) -> None:
             if va != v:
                 diffs.append(f"{sec}.{k}: checkpoint {va!r} vs preset {v!r}")
     if diffs:
-        raise CheckpointError(f"checkpoint was trained with another config than preset {expected.preset!r}: " + "; ".join(diffs))
+        raise CheckpointError(
+            f"checkpoint was trained with another config than preset {expected.preset!r}: " + "; ".join(diffs)
+        )

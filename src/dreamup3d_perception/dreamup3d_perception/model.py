@@ -83,7 +83,7 @@ def free_space(pts: torch.Tensor, views: Views, margin: float = 0.01) -> torch.T
     u = torch.round(fx * pc[..., 0] / zs + cx).long()
     v = torch.round(fy * pc[..., 1] / zs + cy).long()
     ok = (z > 0.05) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
-    flat = (v.clamp(0, H - 1) * W + u.clamp(0, W - 1))  # (B, V, P)
+    flat = v.clamp(0, H - 1) * W + u.clamp(0, W - 1)  # (B, V, P)
     d = torch.gather(views.depth.reshape(B, V, H * W), 2, flat)
     free = ok & (d > 0) & (z < d - margin)
     return free.any(dim=1)
@@ -121,7 +121,12 @@ class DreamUp3D(nn.Module):
             self.bg_head[-1].bias.copy_(torch.tensor([-1.5, 1.5]))
         # semi-convolution gates: the position offset starts at 0, the colour embedding small
         self.gate_offset = nn.Parameter(torch.zeros(1))
-        self.gate_color = nn.Parameter(torch.full((1,), 0.1))  # not 0: d(alpha)/d(gate) vanishes at 0
+        self.gate_color = nn.Parameter(
+            torch.full((1,), float(sg.color_gate_init))
+        )  # not 0: d(alpha)/d(gate) vanishes at 0
+        # the input colour itself in the embedding (clutter presets): touching objects of different colours
+        # are apart from the first step, before the learned embedding separates them
+        self.gate_rgb = nn.Parameter(torch.full((1,), float(sg.rgb_gate_init))) if sg.rgb_gate_init > 0 else None
         n = sg.n_slots
         self.log_sigma = nn.Parameter(torch.tensor(math.log(1.0 / (n * math.log(2.0)))))
         self.shape_enc = PointEncoder(ob.feat_dim, ob.enc_hidden, ob.e_dim)
@@ -131,9 +136,13 @@ class DreamUp3D(nn.Module):
         self.bg_enc = PointEncoder(0, ob.enc_hidden // 2, ob.z_bg_dim)
         extent = max(abs(v) for v in cfg.preprocess.workspace_max[:2] + cfg.preprocess.workspace_min[:2])
         self.extent = float(extent)
-        self.bg_graf = PlaneGRAF(ob.z_bg_dim, ob.plane_res, ob.plane_channels, ob.dec_hidden, ob.bg_thickness_m, extent)
+        self.bg_graf = PlaneGRAF(
+            ob.z_bg_dim, ob.bg_plane_res or ob.plane_res, ob.plane_channels, ob.dec_hidden, ob.bg_thickness_m, extent
+        )
         self.register_buffer("voxel_grid", self.make_grid(ob.voxels))  # (S^3, 3) training voxels in [-1, 1]
-        self._infer_grid = self.make_grid(ob.voxels_infer)  # (voxels_infer^3, 3) at inference (finer after train.voxel_jitter)
+        self._infer_grid = self.make_grid(
+            ob.voxels_infer
+        )  # (voxels_infer^3, 3) at inference (finer after train.voxel_jitter)
 
     @staticmethod
     def make_grid(S: int) -> torch.Tensor:
@@ -148,8 +157,9 @@ class DreamUp3D(nn.Module):
     def _autocast(self):  # noqa: ANN202
         return autocast(self.training and self.cfg.train.bf16, "cpu")
 
-    def embed(self, batch: Batch, generator: torch.Generator | None = None,
-              fixed_seeds: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def embed(
+        self, batch: Batch, generator: torch.Generator | None = None, fixed_seeds: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
         """Backbone + heads + IC-SBP. Returns masks (B, N, S + 2) = [m_0, m_1..m_S, m_K], seeds, active, feat."""
         sg = self.cfg.segmentation
         pts = batch.points
@@ -159,7 +169,10 @@ class DreamUp3D(nn.Module):
             bg_logits = self.bg_head(zeta).float()
             feat = self.feat_head(zeta).float()
         offset = 0.15 * torch.tanh(seg[..., :3])
-        c = torch.cat([(pts + self.gate_offset * offset) / sg.position_scale_m, self.gate_color * seg[..., 3:]], -1)
+        parts = [(pts + self.gate_offset * offset) / sg.position_scale_m, self.gate_color * seg[..., 3:]]
+        if self.gate_rgb is not None:
+            parts.append(self.gate_rgb * batch.colors)
+        c = torch.cat(parts, -1)
         p_bg = torch.softmax(bg_logits, -1)[..., 0]  # (B, N)
         m, seeds, active = icsbp(c, 1.0 - p_bg, sg.n_slots, self.log_sigma, generator, sg.scope_eps, fixed_seeds)
         masks = torch.cat([p_bg[..., None], m], -1)  # (B, N, S + 2)
@@ -177,14 +190,17 @@ class DreamUp3D(nn.Module):
         b = self.cfg.object.box_size_m
         return torch.einsum("bsji,bsqj->bsqi", R, pts[:, None] - T[:, :, None]) * (2.0 / b)
 
-    def encode(self, enc: PointEncoder, p_can: torch.Tensor, batch: Batch, feat: torch.Tensor,
-               w: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def encode(
+        self, enc: PointEncoder, p_can: torch.Tensor, batch: Batch, feat: torch.Tensor, w: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """p_can (B, S, N, 3), w (B, S, N) -> mu, logvar (B, S, Z); features masked by no_grad(m_k)."""
         B, S, N, _ = p_can.shape
         f = feat[:, None] * w[..., None]  # zeta^feat * m_k: (B, S, N, F)
         rgb = batch.colors[:, None].expand(-1, S, -1, -1)
         with self._autocast():
-            mu, lv = enc(p_can.reshape(B * S, N, 3), rgb.reshape(B * S, N, 3), f.reshape(B * S, N, -1), w.reshape(B * S, N))
+            mu, lv = enc(
+                p_can.reshape(B * S, N, 3), rgb.reshape(B * S, N, 3), f.reshape(B * S, N, -1), w.reshape(B * S, N)
+            )
         return mu.float().view(B, S, -1), lv.float().view(B, S, -1)
 
     def graf(self, net: TriplaneGRAF, z: torch.Tensor, q_can: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -196,11 +212,20 @@ class DreamUp3D(nn.Module):
         return logit, (rgb.float().view(B, S, Q, 3) if rgb is not None else None)
 
     @torch.no_grad()
-    def fit_poses(self, batch: Batch, members: torch.Tensor, seeds: torch.Tensor, shape_logits: torch.Tensor | None,
-                  level: int, refine: int, drop_observed: float = 0.0, rng: np.random.Generator | None = None,
-                  reference: np.ndarray | None = None,
-                  extra_completions: list[tuple[torch.Tensor, torch.Tensor]] | None = None,
-                  grid: torch.Tensor | None = None) -> SlotPoses:
+    def fit_poses(
+        self,
+        batch: Batch,
+        members: torch.Tensor,
+        seeds: torch.Tensor,
+        shape_logits: torch.Tensor | None,
+        level: int,
+        refine: int,
+        drop_observed: float = 0.0,
+        rng: np.random.Generator | None = None,
+        reference: np.ndarray | None = None,
+        extra_completions: list[tuple[torch.Tensor, torch.Tensor]] | None = None,
+        grid: torch.Tensor | None = None,
+    ) -> SlotPoses:
         """Minimum-volume boxes of the observed (and completion) points of every slot.
 
         extra_completions: further (shape logits (B, S, V), seeds (B, S)) whose voxel grids are
@@ -229,7 +254,9 @@ class DreamUp3D(nn.Module):
                 vox_j = sp[:, :, None] + grid  # (B, S, V, 3)
                 occ = occupancy(logits_j).cpu().numpy() > ob.occupancy_threshold
                 above = vox_j[..., 2] > 0.005
-                free = free_space(torch.as_tensor(vox_j.reshape(B, -1, 3), dtype=torch.float32), self._first_view(batch.views))
+                free = free_space(
+                    torch.as_tensor(vox_j.reshape(B, -1, 3), dtype=torch.float32), self._first_view(batch.views)
+                )
                 free = free.cpu().numpy().reshape(B, S, -1)
                 vox_l.append(vox_j)
                 ok_l.append(occ & above & ~free)
@@ -250,20 +277,27 @@ class DreamUp3D(nn.Module):
                         comp = comp[np.isfinite(dist)]
                     n_comp[b, s] = len(comp)
                     cloud = np.concatenate([obs, comp], 0) if len(comp) else obs
-                if ob.box_on_table:  # objects rest on the table: their footprint reaches the plane (z = 0)
+                on_table = ob.box_on_table and (
+                    ob.box_on_table_max_gap_m <= 0 or float(obs[:, 2].min()) <= ob.box_on_table_max_gap_m
+                )
+                if on_table:  # objects rest on the table: their footprint reaches the plane (z = 0)
                     cloud = with_footprint(cloud)
                 ref = None if reference is None else reference[b, s]
                 if ob.box_rotation_from == "observed" and cloud is not obs:
                     # the completion voxels lie on a lattice aligned with the table axes, which pulls the
                     # minimum-volume rotation towards those axes: the rotation comes from the observed
                     # points (with their footprint), the extents from every point in that frame
-                    base = with_footprint(obs) if ob.box_on_table else obs
-                    rot = min_volume_box(base, level=level, beta=ob.box_beta, reference=ref, refine_steps=refine, rng=rng).R
+                    base = with_footprint(obs) if on_table else obs
+                    rot = min_volume_box(
+                        base, level=level, beta=ob.box_beta, reference=ref, refine_steps=refine, rng=rng
+                    ).R
                     q = cloud @ rot
                     lo, hi = q.min(axis=0), q.max(axis=0)
                     R[b, s], T[b, s], size[b, s] = rot, rot @ ((lo + hi) / 2.0), hi - lo
                 else:
-                    fit = min_volume_box(cloud, level=level, beta=ob.box_beta, reference=ref, refine_steps=refine, rng=rng)
+                    fit = min_volume_box(
+                        cloud, level=level, beta=ob.box_beta, reference=ref, refine_steps=refine, rng=rng
+                    )
                     R[b, s], T[b, s], size[b, s] = fit.R, fit.center, fit.size
         return SlotPoses(valid=valid, R=R, T=T, size=size, seed_pos=seed_pos, n_comp=n_comp)
 
@@ -285,7 +319,9 @@ class DreamUp3D(nn.Module):
         out = [alt0]
         chosen.append(torch.gather(pts, 1, alt0[..., None].expand(-1, -1, 3)))
         for _ in range(n - 1):
-            d = torch.stack([torch.linalg.norm(pts[:, None] - c[:, :, None], dim=-1) for c in chosen], 0).amin(0)  # (B, S, N)
+            d = torch.stack([torch.linalg.norm(pts[:, None] - c[:, :, None], dim=-1) for c in chosen], 0).amin(
+                0
+            )  # (B, S, N)
             d = torch.where(members, d, torch.full_like(d, -1.0))
             alt = torch.where(members.any(-1), d.argmax(-1), seeds)
             out.append(alt)
@@ -296,8 +332,9 @@ class DreamUp3D(nn.Module):
     def _first_view(views: Views) -> Views:
         return Views(views.depth[:, :1], views.K[:, :1], views.T_cam_table[:, :1])
 
-    def shape_completion(self, batch: Batch, feat: torch.Tensor, w: torch.Tensor, seeds: torch.Tensor,
-                         grid: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def shape_completion(
+        self, batch: Batch, feat: torch.Tensor, w: torch.Tensor, seeds: torch.Tensor, grid: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """e_k from the seed-centred canonical points (R = I) and the shape-GRAF logits at the voxels
         grid (V, 3) in [-1, 1]^3 (default self.grid(): the S^3 centres)."""
         B, S, N = w.shape
@@ -305,7 +342,9 @@ class DreamUp3D(nn.Module):
         eye = torch.eye(3, device=w.device).expand(B, S, 3, 3)
         p0 = self._canon(batch.points, seed_pos, eye)  # (B, S, N, 3)
         e_mu, _ = self.encode(self.shape_enc, p0, batch, feat, w)
-        vox = (self.grid() if grid is None else grid)[None, None].expand(B, S, -1, -1)  # canonical voxel centres (B, S, V, 3)
+        vox = (self.grid() if grid is None else grid)[None, None].expand(
+            B, S, -1, -1
+        )  # canonical voxel centres (B, S, V, 3)
         logits, _ = self.graf(self.shape_graf, e_mu, vox)
         return logits, seed_pos
 
@@ -317,14 +356,17 @@ class DreamUp3D(nn.Module):
         masks, seeds, active, feat = emb["masks"], emb["seeds"], emb["active"], emb["feat"]
         B, N, _ = masks.shape
         S = cfg.segmentation.n_slots
-        w = masks[..., 1:S + 1].detach().permute(0, 2, 1)  # no_grad(m_k): (B, S, N)
+        w = masks[..., 1 : S + 1].detach().permute(0, 2, 1)  # no_grad(m_k): (B, S, N)
         members = self.slot_members(masks.detach(), active)
         grid = self.voxel_grid  # (V, 3) the S^3 voxel centres ...
-        if cfg.train.voxel_jitter:  # ... or one uniform point in each voxel, so the shape-GRAF learns between the centres
+        if (
+            cfg.train.voxel_jitter
+        ):  # ... or one uniform point in each voxel, so the shape-GRAF learns between the centres
             grid = grid + (torch.rand(grid.shape, generator=generator) - 0.5) * (2.0 / ob.voxels)
         shape_logits, seed_pos = self.shape_completion(batch, feat, w, seeds, grid)  # (B, S, V)
-        poses = self.fit_poses(batch, members, seeds, shape_logits if ob.shape_completion else None,
-                               ob.so3_level_train, 0, grid=grid)
+        poses = self.fit_poses(
+            batch, members, seeds, shape_logits if ob.shape_completion else None, ob.so3_level_train, 0, grid=grid
+        )
         R = torch.as_tensor(poses.R, dtype=torch.float32)
         T = torch.as_tensor(poses.T, dtype=torch.float32)
         valid = torch.as_tensor(poses.valid)
@@ -332,8 +374,12 @@ class DreamUp3D(nn.Module):
         p1 = self._canon(batch.points, T, R)
         z_mu, z_lv = self.encode(self.obj_enc, p1, batch, feat, w)
         z = z_mu + torch.randn(z_mu.shape, generator=generator) * (0.5 * z_lv).exp()
-        bg_mu, bg_lv = self.bg_enc(batch.bg_points / self.extent, batch.bg_colors,
-                                   batch.bg_points[..., :0], torch.ones_like(batch.bg_points[..., 0]))
+        bg_mu, bg_lv = self.bg_enc(
+            batch.bg_points / self.extent,
+            batch.bg_colors,
+            batch.bg_points[..., :0],
+            torch.ones_like(batch.bg_points[..., 0]),
+        )
         z_bg = bg_mu + torch.randn(bg_mu.shape, generator=generator) * (0.5 * bg_lv).exp()
 
         # queries: input points (for L_att) + multi-view surface points (L_obs)
@@ -359,7 +405,9 @@ class DreamUp3D(nn.Module):
         # eq. 6.9 on the input points
         m_in = masks  # (B, N, S + 2)
         hp = hat_phi[:, :, :N].permute(0, 2, 1)  # (B, N, S + 1)
-        l_att = ((m_in[..., :S + 1] - hp) ** 2).sum(-1).mean() + ((m_in[..., S + 1] - (1 - phi_scene[:, :N])) ** 2).mean()
+        l_att = ((m_in[..., : S + 1] - hp) ** 2).sum(-1).mean() + (
+            (m_in[..., S + 1] - (1 - phi_scene[:, :N])) ** 2
+        ).mean()
         l_scope = m_in[..., S + 1].mean()
 
         # eq. 6.7: background at empty ray points; objects at their free voxels
@@ -369,8 +417,9 @@ class DreamUp3D(nn.Module):
         vox_world = seed_pos.detach()[:, :, None] + grid[None, None] * half  # (B, S, V, 3)
         Vn = vox_world.shape[2]
         free = free_space(vox_world.reshape(B, S * Vn, 3), batch.views).view(B, S, Vn)
-        vox_obj_logit, _ = self.graf(self.obj_graf, z, torch.einsum(
-            "bsji,bsvj->bsvi", R, vox_world - T[:, :, None]) * (2.0 / ob.box_size_m))
+        vox_obj_logit, _ = self.graf(
+            self.obj_graf, z, torch.einsum("bsji,bsvj->bsvi", R, vox_world - T[:, :, None]) * (2.0 / ob.box_size_m)
+        )
         phi_vox = occupancy(vox_obj_logit)  # (B, S, V)
         fw = (free & valid[..., None]).float()
         l_empty_obj = -(torch.log((1 - phi_vox).clamp_min(1e-4)) * fw).sum() / fw.sum().clamp_min(1.0)
@@ -390,33 +439,65 @@ class DreamUp3D(nn.Module):
         l_kl = (kl * valid.float()).sum() / valid.float().sum().clamp_min(1.0)
         l_kl = l_kl + 0.5 * (bg_mu**2 + bg_lv.exp() - 1 - bg_lv).sum(-1).mean()
 
-        loss = (lc.w_obs * l_obs + lc.w_empty * l_empty + lc.w_shape * l_shape + lc.w_att * l_att
-                + lc.w_sparsity * l_sparsity + lc.w_kl * l_kl + lc.w_scope * l_scope)
-        return {"loss": loss, "obs": l_obs.detach(), "empty": l_empty.detach(), "shape": l_shape.detach(),
-                "att": l_att.detach(), "sparsity": l_sparsity.detach(), "kl": l_kl.detach(), "scope": l_scope.detach(),
-                "n_valid": valid.float().sum(1).mean(), "sigma": self.log_sigma.detach().exp()}
+        loss = (
+            lc.w_obs * l_obs
+            + lc.w_empty * l_empty
+            + lc.w_shape * l_shape
+            + lc.w_att * l_att
+            + lc.w_sparsity * l_sparsity
+            + lc.w_kl * l_kl
+            + lc.w_scope * l_scope
+        )
+        return {
+            "loss": loss,
+            "obs": l_obs.detach(),
+            "empty": l_empty.detach(),
+            "shape": l_shape.detach(),
+            "att": l_att.detach(),
+            "sparsity": l_sparsity.detach(),
+            "kl": l_kl.detach(),
+            "scope": l_scope.detach(),
+            "n_valid": valid.float().sum(1).mean(),
+            "sigma": self.log_sigma.detach().exp(),
+        }
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
-    def infer(self, batch: Batch, generator: torch.Generator | None = None, reference: np.ndarray | None = None,
-              fixed_seeds: torch.Tensor | None = None) -> dict[str, object]:
+    def infer(
+        self,
+        batch: Batch,
+        generator: torch.Generator | None = None,
+        reference: np.ndarray | None = None,
+        fixed_seeds: torch.Tensor | None = None,
+    ) -> dict[str, object]:
         """Segment, pose and encode. Returns numpy: labels (B, N) in 0..S (0 = background / unexplained),
         poses (SlotPoses), z (B, S, Z) means, masks (B, N, S + 2)."""
         ob = self.cfg.object
         emb = self.embed(batch, generator, fixed_seeds)
         masks, seeds, active, feat = emb["masks"], emb["seeds"], emb["active"], emb["feat"]
         S = self.cfg.segmentation.n_slots
-        w = masks[..., 1:S + 1].permute(0, 2, 1)
+        w = masks[..., 1 : S + 1].permute(0, 2, 1)
         members = self.slot_members(masks, active)
         shape_logits = None
         extra = []
         if ob.shape_completion:
             shape_logits, _ = self.shape_completion(batch, feat, w, seeds)
             if ob.completion_seeds > 1:
-                extra = [(self.shape_completion(batch, feat, w, alt)[0], alt)
-                         for alt in self.alternative_seeds(batch, members, seeds, ob.completion_seeds - 1)]
-        poses = self.fit_poses(batch, members, seeds, shape_logits, ob.so3_level_infer, ob.box_refine_steps,
-                               drop_observed=ob.drop_observed, reference=reference, extra_completions=extra)
+                extra = [
+                    (self.shape_completion(batch, feat, w, alt)[0], alt)
+                    for alt in self.alternative_seeds(batch, members, seeds, ob.completion_seeds - 1)
+                ]
+        poses = self.fit_poses(
+            batch,
+            members,
+            seeds,
+            shape_logits,
+            ob.so3_level_infer,
+            ob.box_refine_steps,
+            drop_observed=ob.drop_observed,
+            reference=reference,
+            extra_completions=extra,
+        )
         R = torch.as_tensor(poses.R, dtype=torch.float32)
         T = torch.as_tensor(poses.T, dtype=torch.float32)
         z_mu, _ = self.encode(self.obj_enc, self._canon(batch.points, T, R), batch, feat, w)
@@ -424,14 +505,35 @@ class DreamUp3D(nn.Module):
         valid = torch.as_tensor(poses.valid)
         ok = torch.gather(torch.cat([torch.zeros_like(valid[:, :1]), valid, torch.zeros_like(valid[:, :1])], 1), 1, raw)
         lab = torch.where(ok, raw, torch.zeros_like(raw))
-        bg_mu, _ = self.bg_enc(batch.bg_points / self.extent, batch.bg_colors, batch.bg_points[..., :0],
-                               torch.ones_like(batch.bg_points[..., 0]))
-        return {"labels": lab.numpy(), "raw_labels": raw.numpy(), "poses": poses, "seeds": seeds.numpy(), "z": z_mu.numpy(), "masks": masks.numpy(), "z_bg": bg_mu,
-                "z_t": z_mu, "R_t": R, "T_t": T}
+        bg_mu, _ = self.bg_enc(
+            batch.bg_points / self.extent,
+            batch.bg_colors,
+            batch.bg_points[..., :0],
+            torch.ones_like(batch.bg_points[..., 0]),
+        )
+        return {
+            "labels": lab.numpy(),
+            "raw_labels": raw.numpy(),
+            "poses": poses,
+            "seeds": seeds.numpy(),
+            "z": z_mu.numpy(),
+            "masks": masks.numpy(),
+            "z_bg": bg_mu,
+            "z_t": z_mu,
+            "R_t": R,
+            "T_t": T,
+        }
 
     @torch.no_grad()
-    def query_scene(self, z: torch.Tensor, R: torch.Tensor, T: torch.Tensor, valid: torch.Tensor, z_bg: torch.Tensor,
-                    q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def query_scene(
+        self,
+        z: torch.Tensor,
+        R: torch.Tensor,
+        T: torch.Tensor,
+        valid: torch.Tensor,
+        z_bg: torch.Tensor,
+        q: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Composed scene at table-frame queries q (B, Q, 3): phi_scene (B, Q), rgb (B, Q, 3), per-component logits."""
         obj_logit, obj_rgb = self.graf(self.obj_graf, z, self._canon(q, T, R))
         obj_logit = torch.where(valid[..., None], obj_logit, torch.full_like(obj_logit, -10.0))

@@ -47,8 +47,9 @@ def frame_batch(mi: ModelInput, frame: RGBDFrame) -> Batch:
     T_wc = frame.T_world_camera if frame.T_world_camera is not None else np.eye(4)
     T_ct = np.linalg.inv(T_wc) @ mi.T_world_table
     views = Views(depth=t(frame.depth)[:, None], K=t(frame.camera.K)[:, None], T_cam_table=t(T_ct)[:, None])
-    return Batch(points=t(mi.points), colors=t(mi.colors), bg_points=t(mi.bg_points), bg_colors=t(mi.bg_colors),
-                 views=views)
+    return Batch(
+        points=t(mi.points), colors=t(mi.colors), bg_points=t(mi.bg_points), bg_colors=t(mi.bg_colors), views=views
+    )
 
 
 class DreamUp3DPipeline:
@@ -82,8 +83,12 @@ class DreamUp3DPipeline:
         ids: list[str | None] = [None] * len(centres)
         if self._prev and centres:
             C = np.array([[np.linalg.norm(c - p[1]) for p in self._prev] for c in centres])
-            L = np.array([[1.0 - float(z @ p[2] / (np.linalg.norm(z) * np.linalg.norm(p[2]) + 1e-9))
-                           for p in self._prev] for z in latents])
+            L = np.array(
+                [
+                    [1.0 - float(z @ p[2] / (np.linalg.norm(z) * np.linalg.norm(p[2]) + 1e-9)) for p in self._prev]
+                    for z in latents
+                ]
+            )
             cost = C + 0.02 * L
             rows, cols = linear_sum_assignment(cost)
             for r, c in zip(rows, cols):
@@ -161,17 +166,27 @@ class DreamUp3DPipeline:
             # the perception contract (CONVENTIONS.md): mask value = the detection's numeric id
             mask_id = int(oid) if oid.isdigit() and 0 < int(oid) <= 65535 else k + 1
             remap[s] = mask_id
-            objects.append(ObjectEstimate(
-                id=oid, mask_id=mask_id, score=float((labels == s).mean()), pose=Pose.from_matrix(T_wo),
-                size=poses.size[0, s - 1].astype(float), latent=latents[k], class_id="",
-                points=recon.get(s)))
+            objects.append(
+                ObjectEstimate(
+                    id=oid,
+                    mask_id=mask_id,
+                    score=float((labels == s).mean()),
+                    pose=Pose.from_matrix(T_wo),
+                    size=poses.size[0, s - 1].astype(float),
+                    latent=latents[k],
+                    class_id="",
+                    points=recon.get(s),
+                )
+            )
         mask = remap[slot_img].reshape(H, W)
         timings["postprocess"] = time.perf_counter() - t2
         timings["total"] = time.perf_counter() - t0
         extras = {"T_world_table": mi.T_world_table}
         if self.cfg.reconstruct:
             extras["observed_points"] = self.observed_points(out, mi, [s for s, _ in slots])
-        return SceneEstimate(stamp_ns=frame.stamp_ns, instance_mask=mask, objects=objects, timings=timings, extras=extras)
+        return SceneEstimate(
+            stamp_ns=frame.stamp_ns, instance_mask=mask, objects=objects, timings=timings, extras=extras
+        )
 
     def _fill_holes(self, lab: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """Pixels with no depth return take the label of the nearest labelled pixel within a small radius."""
@@ -204,8 +219,8 @@ class DreamUp3DPipeline:
             q = (grid * size * 1.3) @ R.T + T  # table frame
             q = q[q[:, 2] > 0.0]
             qt = torch.as_tensor(q, dtype=torch.float32)[None]
-            z = out["z_t"][:, s - 1:s]
-            logit, _ = m.graf(m.obj_graf, z, m._canon(qt, out["T_t"][:, s - 1:s], out["R_t"][:, s - 1:s]))
+            z = out["z_t"][:, s - 1 : s]
+            logit, _ = m.graf(m.obj_graf, z, m._canon(qt, out["T_t"][:, s - 1 : s], out["R_t"][:, s - 1 : s]))
             occ = occupancy(logit[0, 0]).numpy() > ob.recon_occupancy_threshold
             res[s] = (q[occ] @ mi.T_world_table[:3, :3].T + mi.T_world_table[:3, 3]).astype(np.float32)
         return res
@@ -218,9 +233,17 @@ class DreamUp3DPipeline:
         return (mi.points[keep] @ mi.T_world_table[:3, :3].T + mi.T_world_table[:3, 3]).astype(np.float32)
 
 
-def _make(mode: str, checkpoint: str | Path | None = None, n_points: int | None = None, n_slots: int | None = None,
-          drop_observed: float | None = None, reconstruct: bool = False, seed: int = 0, threads: int = 1,
-          **options: Any) -> DreamUp3DPipeline:
+def _make(
+    mode: str,
+    checkpoint: str | Path | None = None,
+    n_points: int | None = None,
+    n_slots: int | None = None,
+    drop_observed: float | None = None,
+    reconstruct: bool = False,
+    seed: int = 0,
+    threads: int = 1,
+    **options: Any,
+) -> DreamUp3DPipeline:
     """options: inference-time fields of ObjectConfig / SegmentationConfig (e.g. voxels_infer=8,
     completion_max_dist_m=0.04, min_points=20); anything else is refused."""
     from dreamup3d_perception.config import ARCH_EXEMPT
@@ -236,7 +259,7 @@ def _make(mode: str, checkpoint: str | Path | None = None, n_points: int | None 
     if drop_observed is not None:
         overrides["object"]["drop_observed"] = float(drop_observed)
     if n_points:
-        overrides["preprocess"] = {"n_points": int(n_points)}
+        overrides.setdefault("preprocess", {})["n_points"] = int(n_points)
     model = load_model(checkpoint, overrides=overrides)
     if n_slots and n_slots != model.cfg.segmentation.n_slots:
         model.cfg.segmentation.n_slots = int(n_slots)  # IC-SBP has no per-slot weights: K may change at inference

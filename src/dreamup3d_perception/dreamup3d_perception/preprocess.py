@@ -2,7 +2,8 @@
 
 Steps: deproject the depth with the camera model; fit the table plane by RANSAC; express the
 points in a table frame (z = plane normal towards the camera); crop the workspace; keep the
-points above the plane as foreground candidates; remove outliers (statistical kNN test, then
+points above the plane as foreground candidates (without the robot's base, where its position is
+configured); remove outliers (statistical kNN test, then
 DBSCAN noise); sample N foreground points and N_bg table points.
 """
 
@@ -38,6 +39,7 @@ class ModelInput:
     pixel_points: np.ndarray | None = None  # (M, 3) every deprojected pixel of the stride grid, table frame
     pixel_index: np.ndarray | None = None  # (M,) their flat indices in the full-resolution image
     stride: int = 1
+    point_index: np.ndarray | None = None  # (N,) flat full-resolution pixel index of each of ``points``
 
 
 def validate_frame(frame: RGBDFrame) -> None:
@@ -88,7 +90,9 @@ def fit_plane(pts: np.ndarray, threshold: float, iterations: int, rng: np.random
     return n, float(dd)
 
 
-def table_frame(n: np.ndarray, d: float, up_hint: np.ndarray, origin_hint: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
+def table_frame(
+    n: np.ndarray, d: float, up_hint: np.ndarray, origin_hint: np.ndarray, x_hint: np.ndarray
+) -> np.ndarray:
     """(4, 4) table frame -> input frame: z = plane normal (towards up_hint), origin = origin_hint on the plane."""
     if n @ up_hint < 0:
         n, d = -n, -d
@@ -124,8 +128,13 @@ def estimate_table(pts: np.ndarray, frame: RGBDFrame, cfg: PreprocessConfig, rng
         if near.sum() > 200:
             sub = sub[near]
         n, d = fit_plane(sub, cfg.plane_threshold_m, cfg.plane_iterations, rng)
-        return table_frame(n, d, up_hint=np.array([0.0, 0.0, 1.0]) if cam_pos[2] > 0 else cam_pos,
-                           origin_hint=np.zeros(3), x_hint=np.array([1.0, 0.0, 0.0]))
+        return table_frame(
+            n,
+            d,
+            up_hint=np.array([0.0, 0.0, 1.0]) if cam_pos[2] > 0 else cam_pos,
+            origin_hint=np.zeros(3),
+            x_hint=np.array([1.0, 0.0, 0.0]),
+        )
     n, d = fit_plane(sub, cfg.plane_threshold_m, cfg.plane_iterations, rng)
     # camera frame: normal towards the camera (origin), table origin below the median point
     med = np.median(sub, axis=0)
@@ -164,6 +173,17 @@ def to_table(pts: np.ndarray, T_world_table: np.ndarray) -> np.ndarray:
     return ((pts - t) @ R).astype(np.float32)
 
 
+def robot_base_points(pts_world: np.ndarray, pts_t: np.ndarray, cfg: PreprocessConfig) -> np.ndarray:
+    """(M,) True for points of the robot's base: within ``robot_base_radius_m`` (horizontally, world) of the
+    configured base position (panda_link0, the robot's static TF) and below ``robot_base_height_m`` above the
+    table. All False when no base is configured."""
+    if len(cfg.robot_base_xyz) != 3:
+        return np.zeros(len(pts_world), bool)
+    b = np.asarray(cfg.robot_base_xyz, np.float32)
+    d = np.linalg.norm(pts_world[:, :2] - b[:2], axis=1)
+    return (d < cfg.robot_base_radius_m) & (pts_t[:, 2] < cfg.robot_base_height_m)
+
+
 def in_workspace(pts_t: np.ndarray, cfg: PreprocessConfig) -> np.ndarray:
     lo, hi = np.array(cfg.workspace_min), np.array(cfg.workspace_max)
     return np.all((pts_t >= lo) & (pts_t <= hi), axis=1)
@@ -177,8 +197,9 @@ def sample_rows(n_have: int, n_want: int, rng: np.random.Generator) -> np.ndarra
     return rng.choice(n_have, size=n_want, replace=n_have < n_want)
 
 
-def prepare_input(frame: RGBDFrame, cfg: PreprocessConfig, rng: np.random.Generator | None = None,
-                  stride: int | None = None) -> ModelInput:
+def prepare_input(
+    frame: RGBDFrame, cfg: PreprocessConfig, rng: np.random.Generator | None = None, stride: int | None = None
+) -> ModelInput:
     """The whole preprocessing of one frame. Raises InputError on unusable frames."""
     rng = rng if rng is not None else np.random.default_rng(0)
     validate_frame(frame)
@@ -189,6 +210,8 @@ def prepare_input(frame: RGBDFrame, cfg: PreprocessConfig, rng: np.random.Genera
     T_wt = estimate_table(pts, frame, cfg, rng)
     pt = to_table(pts, T_wt)
     ws = in_workspace(pt, cfg)
+    if frame.T_world_camera is not None and len(cfg.robot_base_xyz) == 3:
+        ws &= ~robot_base_points(pts, pt, cfg)
     h = pt[:, 2]
     fg = ws & (h > cfg.fg_height_m)
     bg = ws & (np.abs(h) <= cfg.plane_threshold_m)
@@ -203,14 +226,26 @@ def prepare_input(frame: RGBDFrame, cfg: PreprocessConfig, rng: np.random.Genera
         sel = fg_idx[sample_rows(len(fg_idx), cfg.n_points, rng)]
     else:  # empty scene: a placeholder the caller must not use (n_fg = 0)
         sel = np.zeros(cfg.n_points, dtype=np.int64)
-    bsel = bg_idx[sample_rows(len(bg_idx), cfg.n_bg_points, rng)] if len(bg_idx) else np.zeros(cfg.n_bg_points, np.int64)
-    return ModelInput(points=pt[sel], colors=cols[sel].astype(np.float32), bg_points=pt[bsel],
-                      bg_colors=cols[bsel].astype(np.float32), T_world_table=T_wt, n_fg=n_fg,
-                      pixel_points=pt, pixel_index=pix, stride=stride)
+    bsel = (
+        bg_idx[sample_rows(len(bg_idx), cfg.n_bg_points, rng)] if len(bg_idx) else np.zeros(cfg.n_bg_points, np.int64)
+    )
+    return ModelInput(
+        points=pt[sel],
+        colors=cols[sel].astype(np.float32),
+        bg_points=pt[bsel],
+        bg_colors=cols[bsel].astype(np.float32),
+        T_world_table=T_wt,
+        n_fg=n_fg,
+        pixel_points=pt,
+        pixel_index=pix,
+        stride=stride,
+        point_index=pix[sel],
+    )
 
 
-def free_space_mask(points_world: np.ndarray, depth: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray,
-                    margin_m: float = 0.01) -> np.ndarray:
+def free_space_mask(
+    points_world: np.ndarray, depth: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray, margin_m: float = 0.01
+) -> np.ndarray:
     """(P,) True where a point lies in observed empty space: in front of the observed depth by > margin."""
     T_cw = np.linalg.inv(T_world_camera)
     pc = points_world @ T_cw[:3, :3].T + T_cw[:3, 3]

@@ -1,0 +1,186 @@
+"""DreamUp3D's clutter presets: the shrunk `clutter_test` preset (12 slots, the input colour in the clustering
+embedding, a finer background plane) has the shapes and gradients of its design and its loss falls; the
+training cache takes 640x480-style frames on the inference's pixel grid and grows by the scenes written
+since; a run resumes from its last state and stops at the preset's time budget; the robot-base cut and the
+footprint rule for stacked objects act as documented."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dreamup3d_perception.config import get_preset
+from dreamup3d_perception.data import build_cache, extend_cache, make_batch, valid_items, view_frame
+from dreamup3d_perception.model import Batch, DreamUp3D, Views
+from dreamup3d_perception.preprocess import prepare_input
+from dreamup3d_perception.synthetic import make_scene, write_split
+
+W, H = 320, 240  # wider than 256 px: read on the preset's pixel grid, as a 640x480 frame is
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return get_preset("clutter_test")
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    d = tmp_path_factory.mktemp("clutter_synth")
+    write_split(str(d), "train", range(5), width=W, height=H, n_objects=4)
+    write_split(str(d), "val", range(100, 102), width=W, height=H, n_objects=4)
+    return d
+
+
+def test_clutter_presets_keep_the_design(cfg):
+    for name in ("clutter_cpu", "clutter_gpu"):
+        c = get_preset(name)
+        assert c.segmentation.n_slots >= 12 and c.preprocess.n_points >= 1024
+        assert c.segmentation.rgb_gate_init > 0 and c.object.bg_plane_res > c.object.plane_res
+        assert 0 < c.train.budget_minutes <= 360 and c.train.ckpt_every_s <= 600
+    assert cfg.segmentation.n_slots == 12
+    # the clutter fields default to the shipped behaviour: the cpu network has no colour gate of its own
+    assert "gate_rgb" not in dict(DreamUp3D(get_preset("cpu")).named_parameters())
+
+
+def test_cache_reads_the_inference_grid_and_grows(dataset, cfg, tmp_path):
+    cache = build_cache(dataset, "train", cfg, limit=3)
+    assert len(cache) == 3
+    s = cfg.train.cache_depth_stride
+    assert cache.arrays["depth"].shape[2:] == (H // s, W // s)
+    K0 = make_scene(0, width=W, height=H, n_objects=4)["K"][0]
+    assert np.allclose(cache.arrays["K"][0, 0, :2], K0[:2] / s, atol=1e-5) and cache.arrays["K"][0, 0, 2, 2] == 1
+    assert extend_cache(cache, dataset, "train", cfg, min_age_s=0) == 2 and len(cache) == 5
+    assert extend_cache(cache, dataset, "train", cfg, min_age_s=0) == 0
+    assert all(v.shape[0] == 5 for v in cache.arrays.values())
+    (tmp_path / "train").mkdir()
+    (tmp_path / "train" / "scene_7.npz").write_bytes(b"half a file")  # still being written
+    assert extend_cache(cache, tmp_path, "train", cfg, min_age_s=0) == 0
+
+
+def test_clutter_test_preset_shapes_gradients_and_loss_falls(dataset, cfg):
+    torch.manual_seed(0)
+    cache = build_cache(dataset, "train", cfg)
+    items = valid_items(cache)
+    model = DreamUp3D(cfg)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.train.lr)
+    rng = np.random.default_rng(0)
+    fixed = [
+        make_batch(cache, [items[i] for i in rng.choice(len(items), 2, replace=False)], cfg, rng) for _ in range(2)
+    ]
+    S, N = cfg.segmentation.n_slots, cfg.preprocess.n_points
+    emb = model.embed(fixed[0], torch.Generator().manual_seed(0))
+    assert emb["masks"].shape == (2, N, S + 2) and emb["seeds"].shape == (2, S)
+    assert emb["c"].shape == (2, N, 3 + cfg.segmentation.embed_dim + 3)  # position, learned embedding, input colour
+    assert torch.allclose(emb["masks"].sum(-1), torch.ones(2, N), atol=1e-5)
+
+    def eval_loss() -> float:
+        with torch.no_grad():
+            return float(np.mean([float(model(b, torch.Generator().manual_seed(5))["loss"]) for b in fixed]))
+
+    g = torch.Generator().manual_seed(0)
+    before = eval_loss()
+    for step in range(14):
+        out = model(fixed[step % 2], g)
+        assert all(torch.isfinite(out[k]) for k in ("obs", "empty", "shape", "att", "sparsity", "kl", "scope"))
+        opt.zero_grad()
+        out["loss"].backward()
+        if step == 0:
+            for name in ("gate_rgb", "gate_color", "log_sigma"):
+                assert getattr(model, name).grad is not None and getattr(model, name).grad.abs().sum() > 0, name
+            for name in ("backbone", "seg_head", "obj_graf", "shape_graf", "bg_enc", "bg_graf"):
+                assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in getattr(model, name).parameters()), (
+                    name
+                )
+        opt.step()
+    after = eval_loss()
+    assert after < before - 0.05 * abs(before), (before, after)
+    model.eval()
+    res = model.infer(fixed[0], torch.Generator().manual_seed(0))
+    assert res["labels"].shape == (2, N) and res["z"].shape == (2, S, cfg.object.z_dim)
+    assert res["labels"].max() <= S
+
+
+def _train_args(dataset, out, *extra: str) -> argparse.Namespace:
+    from dreamup3d_perception import train
+
+    p = argparse.ArgumentParser()
+    train.add_arguments(p)
+    return p.parse_args(
+        [
+            "--config",
+            "clutter_test",
+            "--data",
+            str(dataset),
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+            "--threads",
+            "1",
+            *extra,
+        ]
+    )
+
+
+def test_training_resumes_from_its_last_state_and_stops_at_the_budget(dataset, tmp_path):
+    from dreamup3d_perception import train
+    from dreamup3d_perception.checkpoint import read_checkpoint
+
+    out = tmp_path / "run"
+    assert train.run(_train_args(dataset, out, "--max-iters", "3")) == 0
+    first = read_checkpoint(out / "last.pt")["train_state"]
+    assert first["iteration"] == 3
+    assert train.run(_train_args(dataset, out, "--max-iters", "5", "--resume")) == 0
+    second = read_checkpoint(out / "last.pt")["train_state"]
+    assert second["iteration"] == 5 and second["elapsed_s"] > first["elapsed_s"]
+    assert (out / "last.pt").stat().st_size < 40e6
+    # a budget already spent: the resumed run stops without another step
+    spent = f"train.budget_minutes={second['elapsed_s'] / 120.0}"
+    assert train.run(_train_args(dataset, out, "--max-iters", "50", "--resume", "--set", spent)) == 0
+    assert read_checkpoint(out / "last.pt")["train_state"]["iteration"] == 5
+    log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert any("val" in rec for rec in log)
+
+
+def test_robot_base_cut_drops_the_points_around_the_configured_base(cfg):
+    scene = make_scene(3, width=W, height=H, n_objects=3)
+    fr = view_frame(scene, 0)
+    pc = cfg.preprocess
+    free = prepare_input(fr, type(pc)(**{**pc.__dict__, "robot_base_xyz": ()}), np.random.default_rng(0))
+    base = scene["poses"][0, :3]  # pretend the robot stands where box 0 is
+    cut = prepare_input(fr, type(pc)(**{**pc.__dict__, "robot_base_xyz": tuple(base)}), np.random.default_rng(0))
+
+    def near(mi) -> float:
+        pw = mi.points @ mi.T_world_table[:3, :3].T + mi.T_world_table[:3, 3]
+        return float((np.linalg.norm(pw[:, :2] - base[:2], axis=1) < pc.robot_base_radius_m).mean())
+
+    assert near(free) > 0.05 and near(cut) == 0.0
+
+
+def test_a_stacked_object_gets_no_footprint(cfg):
+    """box_on_table_max_gap_m: a slot whose lowest point is 10 cm above the table keeps its own height; with the
+    rule off (0, the cpu preset) its box reaches down to the table."""
+    rng = np.random.default_rng(0)
+    low = rng.uniform([-0.03, -0.03, 0.0], [0.03, 0.03, 0.05], (64, 3))
+    high = rng.uniform([0.1, -0.03, 0.10], [0.16, 0.03, 0.14], (64, 3))
+    pts = torch.tensor(np.concatenate([low, high])[None], dtype=torch.float32)
+    views = Views(torch.zeros(1, 1, 4, 4), torch.eye(3)[None, None], torch.eye(4)[None, None])
+    batch = Batch(points=pts, colors=torch.zeros_like(pts), bg_points=pts[:, :4], bg_colors=pts[:, :4], views=views)
+    S = cfg.segmentation.n_slots
+    members = torch.zeros(1, S, 128, dtype=torch.bool)
+    members[0, 0, :64] = True
+    members[0, 1, 64:] = True
+    seeds = torch.tensor([[0, 64] + [0] * (S - 2)])
+    bottoms = {}
+    for gap in (0.0, 0.02):
+        c = get_preset("clutter_test")
+        c.object.box_on_table_max_gap_m = gap
+        poses = DreamUp3D(c).fit_poses(batch, members, seeds, None, level=1, refine=2)
+        R, T, size = poses.R[0, :2], poses.T[0, :2], poses.size[0, :2]
+        bottoms[gap] = T[:, 2] - (np.abs(R[:, 2, :]) * size).sum(-1) / 2  # lowest corner of each box
+    assert bottoms[0.0][1] < 0.005 and bottoms[0.02][0] < 0.005  # boxes reach the table ...
+    assert bottoms[0.02][1] > 0.09  # ... except the stacked one under the rule
