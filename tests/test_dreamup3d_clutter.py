@@ -184,3 +184,23 @@ def test_a_stacked_object_gets_no_footprint(cfg):
         bottoms[gap] = T[:, 2] - (np.abs(R[:, 2, :]) * size).sum(-1) / 2  # lowest corner of each box
     assert bottoms[0.0][1] < 0.005 and bottoms[0.02][0] < 0.005  # boxes reach the table ...
     assert bottoms[0.02][1] > 0.09  # ... except the stacked one under the rule
+
+
+def test_card_of_a_clutter_run_names_its_data_and_the_clutter_bars(tmp_path):
+    from dreamup3d_perception.card import main
+    from dreamup3d_perception.checkpoint import save_checkpoint
+
+    run = tmp_path / "run"
+    info = {"iteration": 9, "elapsed_s": 600.0, "threads": 1, "val_ari_fg": 0.8}
+    save_checkpoint(run / "best" / "model.pt", DreamUp3D(get_preset("clutter_test")), {"train_info": info})
+    ev = tmp_path / "dreamup3d_clutter_test"
+    ev.mkdir()
+    metrics = {"segmentation": {"ari_fg": {"mean": 0.92}, "msc_fg": {"mean": 0.7}}, "pose": {"acc@0.7": 0.25}}
+    (ev / "metrics.json").write_text(json.dumps({"metrics": metrics}))
+    out = tmp_path / "dreamup3d_clutter_cpu"
+    args = ["--run", str(run), "--which", "best", "--out", str(out), "--data", "data/clutter", "--kind", "clutter"]
+    assert main([*args, "--eval", str(ev)]) == 0
+    card = (out / "MODEL_CARD.md").read_text()
+    assert "`workcell dataset generate clutter`" in card and "| iterations | 9 (batch 2) |" in card
+    assert "**bar: ARI-FG >= 0.90** | met (0.92)" in card and "**bar: MSC-FG >= 0.80** | NOT met (0.7)" in card
+    assert "**bar: box IoU accuracy at 0.7 >= 0.2** | met (0.25)" in card
