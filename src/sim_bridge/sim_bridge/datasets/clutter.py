@@ -3,8 +3,8 @@
 A scene holds 2-12 objects (6-12 on the test and held-out seed ranges) from a catalogue of the
 simulator's objects and procedural shapes (``sim_bridge.core.procedural``). The objects are dropped in
 a pile-like arrangement and settled by pybullet physics: most are put next to an earlier one, some
-above one (they come to stand or lean on it), some tilted, so that objects touch, occlude each other
-and rest on each other. A scene where an object leaves the table area, or that does not come to rest,
+above one (they come to stand or lean on it), some tilted; in most scenes they are then pulled together
+for a quarter of a second, so that objects touch, occlude each other and rest on each other. A scene where an object leaves the table area, or that does not come to rest,
 is drawn again from the next attempt of its seed. Appearance is randomised per scene: a procedural
 texture (``sim_bridge.core.textures``) for every object, the table and the floor; the light direction
 (pybullet's renderer casts the shadows along it); the light colour and the ambient level (a colour
@@ -43,7 +43,7 @@ from workcell.records import Symmetry
 # the tabletop's four camera positions: (azimuth deg, radius m, height m) around the target
 MAX_STACK_Z = 0.16  # objects are dropped onto others whose top is below this height (m)
 SKIN_TILE = 0.5  # metres of table or floor one texture image covers
-SOLVER_ITERATIONS = 30  # enough for objects coming to rest (the workcell's 100 serve grasping)
+SOLVER_ITERATIONS = 15  # enough for objects coming to rest (the workcell's 100 serve grasping)
 VIEWS = ((0.0, 0.52, 0.42), (95.0, 0.52, 0.42), (-95.0, 0.52, 0.42), (20.0, 0.28, 0.75))
 
 
@@ -57,7 +57,9 @@ class ClutterConfig:
     min_objects/max_objects: objects per scene (inclusive); test_min_objects: the lower bound on the
     test and held-out seed ranges. area: (xmin, xmax, ymin, ymax) of the object centres at the drop (m).
     p_next / p_stack / p_tilt: chance that an object is dropped next to an earlier one, above one, in
-    a random orientation (otherwise upright with a random yaw). settle_steps: physics steps (240 Hz)
+    a random orientation (otherwise upright with a random yaw). p_pack / pack_steps / pack_accel: in
+    this share of the scenes, after the drop, the objects are pulled towards their mean position for
+    pack_steps physics steps (240 Hz) with pack_accel (horizontal, m/s^2), so that they slide together. settle_steps: physics steps
     before the rest check; attempts: draws of a scene before its seed is given up.
     p_catalogue_look: chance that a simulator catalogue object keeps its own texture (else a random one).
     n_points: ground-truth surface points per object. noise: the sensor noise model.
@@ -77,7 +79,10 @@ class ClutterConfig:
     p_next: float = 0.65
     p_stack: float = 0.25
     p_tilt: float = 0.2
-    settle_steps: int = 480
+    settle_steps: int = 300
+    p_pack: float = 0.75
+    pack_steps: int = 60
+    pack_accel: float = 9.0
     attempts: int = 8
     p_catalogue_look: float = 0.4
     n_points: int = 2048
@@ -395,9 +400,34 @@ def _drop_objects(wc: ClutterWorkcell, entries: list[_Entry], cfg: ClutterConfig
         placed.append((xy - half[:2], xy + half[:2], z + half[2]))
 
 
-def _settled(wc: ClutterWorkcell, cfg: ClutterConfig) -> bool:
-    """Step until every object rests (speed < 1 cm/s, spin < 0.1 rad/s), at most 3x settle_steps."""
+def _pack(wc: ClutterWorkcell, cfg: ClutterConfig, accel: float) -> None:
+    """Draw the objects together: for ``pack_steps`` physics steps every object is pulled towards the
+    objects' mean position with ``accel`` (horizontal, m/s^2; more than friction can hold), so that
+    they slide into one another and touch."""
     c = wc.client
+    bodies = list(wc.bodies.values())
+    if len(bodies) < 2 or cfg.pack_steps <= 0 or accel <= 0:
+        return
+    mass = {b.uid: c.getDynamicsInfo(b.uid, -1)[0] for b in bodies}
+
+    def pull() -> None:
+        pos = {b.uid: np.asarray(c.getBasePositionAndOrientation(b.uid)[0]) for b in bodies}
+        centre = np.mean(list(pos.values()), axis=0)
+        for uid, p in pos.items():
+            d = centre[:2] - p[:2]
+            n = float(np.linalg.norm(d))
+            if n > 0.01:
+                f = mass[uid] * accel * d / n
+                c.applyExternalForce(uid, -1, [float(f[0]), float(f[1]), 0.0], p.tolist(), c.WORLD_FRAME)
+
+    wc.step(cfg.pack_steps, callback=pull)
+
+
+def _settled(wc: ClutterWorkcell, cfg: ClutterConfig, pack_accel: float) -> bool:
+    """Drop, pack (``_pack``), and step until every object rests (speed < 1 cm/s, spin < 0.1 rad/s)."""
+    c = wc.client
+    wc.step(cfg.settle_steps // 3)  # the drop
+    _pack(wc, cfg, pack_accel)
     wc.step(cfg.settle_steps)
     for _ in range(8):
         fast = False
@@ -477,16 +507,20 @@ def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
+CONTACT_DISTANCE = 0.002  # collision shapes closer than this (m) count as touching
+
+
 def _contacts(wc: ClutterWorkcell) -> tuple[np.ndarray, np.ndarray]:
+    """(object pairs touching, objects touching the table top) after settling."""
     c = wc.client
-    c.performCollisionDetection()
     bodies = sorted(wc.bodies.values(), key=lambda b: b.mask_id)
     n = len(bodies)
     touch = np.zeros((n, n), bool)
     for i in range(n):
         for j in range(i + 1, n):
-            touch[i, j] = touch[j, i] = bool(c.getContactPoints(bodies[i].uid, bodies[j].uid))
-    table = np.array([bool(c.getContactPoints(b.uid, wc.table_uid)) for b in bodies], bool)
+            near = c.getClosestPoints(bodies[i].uid, bodies[j].uid, CONTACT_DISTANCE)
+            touch[i, j] = touch[j, i] = bool(near)
+    table = np.array([bool(c.getClosestPoints(b.uid, wc.table_skin, CONTACT_DISTANCE)) for b in bodies], bool)
     return touch, table
 
 
@@ -524,7 +558,8 @@ def build_scene(wc: ClutterWorkcell, seed: int, cfg: ClutterConfig, object_set: 
         names = [keys[i] for i in rng.choice(len(keys), size=n, replace=False)]
         wc.new_scene(seed, TX.surface_texture(rng), TX.surface_texture(rng))
         _drop_objects(wc, [wc.entry(pool[k]) for k in names], cfg, rng)
-        if not _settled(wc, cfg) or not _inside(wc, cfg):
+        accel = cfg.pack_accel if rng.uniform() < cfg.p_pack else 0.0
+        if not _settled(wc, cfg, accel) or not _inside(wc, cfg):
             continue
         _pose_arm(wc, rng)
         _light(wc, rng)
