@@ -10,10 +10,10 @@ export JEMALLOC := $(firstword $(wildcard /usr/lib/x86_64-linux-gnu/libjemalloc.
 
 help:
 	@echo "make demo       set up and run the closed-loop rearrangement demo (sim + perception + planner + recorder)"
-	@echo "make test       set up and run all tests (CI; the longer fault cases only in make test-faults)"
+	@echo "make test       set up and run all tests (CI)"
 	@echo "make test-fast  unit tests only (no multi-process ROS tests)"
 	@echo "make test-ros   only the multi-process ROS tests"
-	@echo "make test-faults all the fault-injection tests (docs/reliability.md)"
+	@echo "make test-faults only the fault-injection tests (docs/reliability.md)"
 	@echo "make lint       ruff"
 	@echo "make setup      only create/update .venv (idempotent)"
 
@@ -21,7 +21,7 @@ setup:
 	@bash scripts/setup.sh
 
 test: setup
-	@bash scripts/run_tests.sh -m "not faults_full"
+	@bash scripts/run_tests.sh
 
 test-fast: setup
 	@bash scripts/run_tests.sh -m "not ros"

@@ -26,7 +26,7 @@ def _file_size_limit() -> None:
     resource.setrlimit(resource.RLIMIT_FSIZE, (LIMIT, resource.RLIM_INFINITY))
 
 
-@pytest.mark.parametrize("target", ["file_size_limit", pytest.param("max_bytes", marks=pytest.mark.faults_full)])
+@pytest.mark.parametrize("target", ["file_size_limit", "max_bytes"])
 def test_disk_full_stops_the_recorder_cleanly_with_a_readable_bag(tmp_path: Path, target: str) -> None:
     """After the disk fills up, the recorder stops by itself with exit code 1 and one line saying why; the bag holds
     an unbroken run of frames from the first one and opens as it is (no `workcell bag recover`) in rosbags, the MCAP
@@ -69,6 +69,9 @@ def test_disk_full_stops_the_recorder_cleanly_with_a_readable_bag(tmp_path: Path
             "--reliable",
             "--wait-subscribers",
             "60",
+            "--wait-topics",
+            TOPIC_COLOR_IMAGE,
+            TOPIC_DEPTH_IMAGE,
         ],
         tmp_path / "pub.log",
     )

@@ -30,7 +30,6 @@ from workcell import constants as C
 pytestmark = [pytest.mark.ros, pytest.mark.faults]
 
 
-@pytest.mark.faults_full
 def test_sim_bridge_killed_and_restarted_under_perception_and_recorder(tmp_path: Path) -> None:
     """sim_bridge (the camera) is SIGKILLed while DreamUp3D perception and the recorder run, then started again.
     After it: perception reports stale input on /diagnostics within 2 s of the kill, publishes objects again within
@@ -124,7 +123,6 @@ def test_sim_bridge_killed_and_restarted_under_perception_and_recorder(tmp_path:
         assert not any(wall_kill < s < wall_new - 2 * 10**9 for s in got)  # and the gap is a gap
 
 
-@pytest.mark.faults_full
 def test_planner_requests_fail_clearly_while_its_perception_is_down(tmp_path: Path) -> None:
     """The planner perceives in-process: its perception is its own process (pipeline ``geometric`` here) fed by the
     camera (sim_bridge). SIGKILL the planner: the next set_goal fails with a WorkcellError that names the service
