@@ -313,7 +313,7 @@ def run(args: argparse.Namespace) -> int:
 
         if rclpy.ok():
             rclpy.shutdown()
-    total_s = time.monotonic() - t_start
+    total_s = t_stop - t_start  # the soak itself, without the shutdown after it
     window = min(GROWTH_WINDOW_S, total_s * 2 / 3)
     for c in cycles:
         if c["start_s"] + c["duration_s"] >= t_stop - 1.0 and c.get("status") == "error":
