@@ -17,7 +17,7 @@ from rclpy.serialization import deserialize_message
 from workcell.constants import TOPIC_COLOR_IMAGE, TOPIC_DEPTH_IMAGE
 from workcell.env import ros_environment
 
-pytestmark = [pytest.mark.ros, pytest.mark.faults]
+pytestmark = pytest.mark.faults
 
 LIMIT = 4_000_000  # about ten 320x240 RGB-D frames
 
@@ -26,6 +26,7 @@ def _file_size_limit() -> None:
     resource.setrlimit(resource.RLIMIT_FSIZE, (LIMIT, resource.RLIM_INFINITY))
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("target", ["file_size_limit", "max_bytes"])
 def test_disk_full_stops_the_recorder_cleanly_with_a_readable_bag(tmp_path: Path, target: str) -> None:
     """After the disk fills up, the recorder stops by itself with exit code 1 and one line saying why; the bag holds
@@ -112,3 +113,47 @@ def test_disk_full_stops_the_recorder_cleanly_with_a_readable_bag(tmp_path: Path
         env=ros_environment(),
     )
     assert info.returncode == 0, info.stderr
+
+
+def test_writer_ends_the_bag_at_its_last_chunk_when_a_write_fails(tmp_path: Path) -> None:
+    """In one process, no ROS: a session whose writes fail past a file-size limit (EFBIG, run in a child process so
+    the limit stays there) stops, says why, and leaves a bag that rosbags and mcap open as it is, with every message
+    of the closed chunks, also when the log times of two topics interleave out of order and with zstd chunks."""
+    import json
+    import sys
+
+    code = """
+import json, os, resource, sys, time
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
+from workcell.bags.session import RecordingSession
+from workcell.bags.writer import BagWriterConfig, TopicInfo
+resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, resource.RLIM_INFINITY))
+out = {}
+for compression in ("none", "zstd"):
+    s = RecordingSession(sys.argv[1] + "_" + compression, BagWriterConfig(chunk_size=64 * 1024, compression=compression)).start()
+    s.add_topic(TopicInfo("/a", "std_msgs/msg/String"))
+    s.add_topic(TopicInfo("/b", "std_msgs/msg/String"))
+    for i in range(400):
+        data = serialize_message(String(data=os.urandom(2500).hex()))
+        s.submit("/a" if i % 2 else "/b", data, 10**9 + i * 1000 - (500 if i % 2 else 0))
+        time.sleep(0.001)
+    s.stopped.wait(10)
+    out[compression] = [s.stopped.is_set(), s.stop_reason, s.bag.messages_flushed]
+    s.close()
+print(json.dumps(out))
+"""
+    run = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path / "bag")], capture_output=True, text=True, timeout=120
+    )
+    assert run.returncode == 0, run.stderr
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+
+    for compression, (stopped, reason, flushed) in json.loads(run.stdout.splitlines()[-1]).items():
+        assert stopped and "File too large" in reason and f"holds the {flushed} messages" in reason, reason
+        bag = tmp_path / f"bag_{compression}"
+        with AnyReader([bag]) as reader:
+            assert reader.message_count == flushed == sum(1 for _ in reader.messages()) > 0
+        with open(next(bag.glob("*.mcap")), "rb") as f:
+            assert sum(1 for _ in make_reader(f).iter_messages()) == flushed
