@@ -263,7 +263,7 @@ def test_shrunk_preset_losses_fall(tiny_data: Path) -> None:
 
 def test_training_writes_both_setups_and_resumes(tiny_data: Path, tmp_path: Path) -> None:
     from tool_synthesis.checkpoint import load_model
-    from tool_synthesis.train import train
+    from tool_synthesis.train import STAGES, train
 
     cfg = preset("test")
     out = train(cfg, tiny_data, tmp_path / "run", quiet=True)
@@ -273,7 +273,14 @@ def test_training_writes_both_setups_and_resumes(tiny_data: Path, tmp_path: Path
     d, u = models["task_driven"].state_dict(), models["task_unaware"].state_dict()
     assert not torch.equal(d["psi.net.0.weight"], u["psi.net.0.weight"])
     log = [json.loads(line) for line in (tmp_path / "run" / "train_log.jsonl").read_text().splitlines()]
-    assert {r["stage"] for r in log} == {"recon", "driven", "unaware"}
+    assert {r["stage"] for r in log} == set(STAGES)
+    # the imagined stages train the predictor on a pool of trial-labelled latents, the tool model frozen
+    assert any("pool_pass" in r for r in log if r["stage"] == "driven_imagined")
+    last = torch.load(tmp_path / "run" / "last.pt", weights_only=False)
+    for stage, base in (("driven_imagined", "driven"), ("unaware_imagined", "unaware")):
+        a, b = last["best_states"][stage], last["best_states"][base]
+        assert torch.equal(a["decoder.net.0.weight"], b["decoder.net.0.weight"])
+        assert not torch.equal(a["sigma.net.0.weight"], b["sigma.net.0.weight"])
     assert train(cfg, tiny_data, tmp_path / "run", resume=True, quiet=True) == out  # finished: nothing to redo
 
 

@@ -74,6 +74,14 @@ class TrainConfig:
     task gradient reaching psi), and stage ``unaware``: the predictor on the frozen tool model. Each stage
     ends after its steps or its time budget, whichever comes first; the checkpoint of each predictor is
     the one with the lowest validation task loss (evaluated every val_every steps on val_instances).
+
+    Stages ``driven_imagined`` and ``unaware_imagined`` then go on training each predictor (phi, sigma;
+    the tool model frozen) on the latents imagination reaches: every ``pool_every`` steps, ``pool_size``
+    training tasks are imagined from other training tools for a number of steps drawn from
+    [``pool_steps_min``, ``pool_steps_max``], ``pool_random`` latents are drawn from the latent cube, and
+    each is labelled by the trial on its decoded mesh. Each step adds ``w_imagined`` times the cross
+    entropy on a batch of that pool to the task loss on the dataset's tools. They end after
+    ``imagined_steps`` or ``imagined_budget_s``; their last weights are the shipped predictors.
     """
 
     batch_size: int = 16
@@ -91,6 +99,15 @@ class TrainConfig:
     threads: int = 1
     seed: int = 0
     train_instances: int = 10000  # the first N training instances (0 = all)
+    imagined_steps: int = 2000
+    imagined_budget_s: float = 480.0
+    w_imagined: float = 1.0
+    pool_every: int = 100
+    pool_size: int = 128
+    pool_random: int = 64
+    pool_steps_min: int = 50
+    pool_steps_max: int = 1500
+    pool_max: int = 4096
 
 
 @dataclass
@@ -165,6 +182,10 @@ def _gpu() -> ToolSynthConfig:
             recon_budget_s=1e9,
             driven_budget_s=1e9,
             unaware_budget_s=1e9,
+            imagined_steps=5000,
+            imagined_budget_s=1e9,
+            pool_size=512,
+            pool_random=256,
             threads=8,
             val_instances=2000,
             train_instances=0,
@@ -193,6 +214,12 @@ def _test() -> ToolSynthConfig:
             recon_steps=30,
             driven_steps=20,
             unaware_steps=20,
+            imagined_steps=12,
+            pool_every=5,
+            pool_size=8,
+            pool_random=4,
+            pool_steps_min=5,
+            pool_steps_max=20,
             val_every=10,
             val_instances=16,
             ckpt_every_s=1e9,

@@ -6,9 +6,14 @@ Stages, each ending after its steps or its time budget (``TrainConfig``):
 1. ``recon``: the 3D reconstruction model (psi, psi') on the tool images alone (eq. 3.2);
 2. ``driven``: from stage 1, the predictor (phi, sigma) trained jointly with the tool model (eq. 3.4:
    L_recon + L_task; the task gradient reaches psi): the *task-driven* model;
-3. ``unaware``: from stage 1, the predictor on the frozen tool model: the *task-unaware* model.
+3. ``unaware``: from stage 1, the predictor on the frozen tool model: the *task-unaware* model;
+4. ``driven_imagined``, 5. ``unaware_imagined``: each predictor goes on training, its tool model frozen,
+   on the latents imagination reaches, labelled by the trial on their decoded meshes (``TrainConfig``).
+   Activation maximisation leaves the encoder's latents; without these stages sigma is sure of latents
+   whose meshes fail the trial.
 
-Each predictor keeps the weights with the lowest validation task loss (thesis 3.4.1). ``OUT/last.pt``
+Stages 2 and 3 keep the weights with the lowest validation task loss (thesis 3.4.1); stages 4 and 5
+their last weights, which are the shipped predictors. ``OUT/last.pt``
 holds everything needed to resume (written every ``ckpt_every_s`` and at each stage's end);
 ``OUT/model.pt`` holds both trained setups once stage 2 has ended (stage 3 adds its model), with
 ``OUT/config.json`` and ``OUT/train_log.jsonl`` (one line per logged step and per validation).
@@ -18,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -31,11 +37,15 @@ from tqdm import tqdm
 from tool_synthesis.checkpoint import save_model
 from tool_synthesis.config import ToolSynthConfig, apply_overrides, preset
 from tool_synthesis.dataset import ToolsSplit, load_split
+from tool_synthesis.feasibility import check
+from tool_synthesis.geometry import Mesh
+from tool_synthesis.imagine import imagine_latents
 from tool_synthesis.model import ToolSynthesisModel, reconstruction_loss
 from tool_synthesis.render import OrthoCamera, camera_matrices
 from workcell.errors import CheckpointError, ConfigError, DatasetError
 
-STAGES = ("recon", "driven", "unaware")
+STAGES = ("recon", "driven", "unaware", "driven_imagined", "unaware_imagined")
+IMAGINED = {"driven_imagined": "driven", "unaware_imagined": "unaware"}  # stage -> the model it goes on with
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -150,6 +160,36 @@ def unaware_step(model: ToolSynthesisModel, b: Batch, cfg: ToolSynthConfig) -> t
 STEP = {"recon": recon_step, "driven": driven_step, "unaware": unaware_step}
 
 
+def imagined_pool(
+    model: ToolSynthesisModel, t: Tensors, tasks: list, cfg: ToolSynthConfig, gen: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Training-task indices (P,), latents (P, D) and trial labels (P,) of imagined and random tools.
+
+    ``pool_size`` tasks are imagined from the tool of another training instance for a step count drawn
+    from [pool_steps_min, pool_steps_max]; ``pool_random`` tasks get a latent drawn from the cube. Every
+    latent is decoded and its mesh judged by the trial on its task."""
+    tc = cfg.train
+    n_im, n = tc.pool_size, tc.pool_size + tc.pool_random
+    idx = torch.randint(0, len(t), (n,), generator=gen)
+    start = torch.randint(0, len(t), (n_im,), generator=gen)
+    view = torch.randint(0, 2, (n_im,), generator=gen)
+    steps = int(torch.randint(tc.pool_steps_min, tc.pool_steps_max + 1, (1,), generator=gen))
+    was = model.training
+    model.eval()
+    with torch.no_grad():
+        zg = model.encode_task(task_input(t.task[idx[:n_im]]))
+        z0 = model.encode_tool(tool_input(t.rgb[start, view], t.sil[start, view]))
+    icfg = dataclasses.replace(cfg.imagine, max_steps=steps)
+    z_im = imagine_latents(model, zg, z0, icfg).z
+    z = torch.cat([z_im, torch.rand(tc.pool_random, z_im.shape[1], generator=gen) * 2 - 1])
+    with torch.no_grad():
+        verts = model.decode(z).double().numpy()
+    model.train(was)
+    faces = model.faces.numpy()
+    label = torch.tensor([int(check(Mesh(verts[j], faces), tasks[int(i)]).success) for j, i in enumerate(idx)])
+    return idx, z.detach(), label
+
+
 def trainable(model: ToolSynthesisModel, stage: str) -> list[torch.nn.Parameter]:
     if stage == "recon":
         return list(model.psi.parameters()) + list(model.decoder.parameters())
@@ -197,6 +237,8 @@ class Trainer:
                     f"{(cfg.model.task_res, cfg.model.tool_res)} (task, tool)"
                 )
         self.train_t, self.val_t = to_tensors(tr), to_tensors(va)
+        self.train_tasks = tr.tasks()
+        self.pool: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
         torch.manual_seed(cfg.train.seed)
         self.rng = torch.Generator().manual_seed(cfg.train.seed)
         self.models: dict[str, ToolSynthesisModel] = {"recon": ToolSynthesisModel(cfg.model)}
@@ -244,8 +286,10 @@ class Trainer:
     def _write_model(self) -> None:
         setups = {}
         for name, key in (("task_driven", "driven"), ("task_unaware", "unaware")):
-            if key in self.state["done"]:
-                setups[name] = self.best_states[key]
+            for k in (f"{key}_imagined", key):
+                if k in self.state["done"]:
+                    setups[name] = self.best_states[k]
+                    break
         if setups:
             save_model(self.out / "model.pt", self.cfg, setups, {"train": self.state})
             (self.out / "config.json").write_text(json.dumps(self.cfg.to_dict(), indent=2) + "\n")
@@ -259,9 +303,13 @@ class Trainer:
     def _begin_stage(self, stage: str, fresh: bool) -> None:
         if fresh and stage in ("driven", "unaware"):
             self.models[stage] = copy.deepcopy(self.models["recon"])
+        if fresh and stage in IMAGINED:  # the predictor the stage goes on with: its stage's shipped weights
+            self.models[stage] = copy.deepcopy(self.models[IMAGINED[stage]])
+            self.models[stage].load_state_dict(self.best_states[IMAGINED[stage]])
+        self.pool = None
         model = self.models[stage]
         model.train()
-        if stage == "unaware":
+        if stage == "unaware" or stage in IMAGINED:
             model.psi.eval()
             model.decoder.eval()
             for p in list(model.psi.parameters()) + list(model.decoder.parameters()):
@@ -274,6 +322,8 @@ class Trainer:
             "recon": (t.recon_steps, t.recon_budget_s),
             "driven": (t.driven_steps, t.driven_budget_s),
             "unaware": (t.unaware_steps, t.unaware_budget_s),
+            "driven_imagined": (t.imagined_steps, t.imagined_budget_s),
+            "unaware_imagined": (t.imagined_steps, t.imagined_budget_s),
         }[stage]
 
     def run(self) -> None:
@@ -294,7 +344,7 @@ class Trainer:
         cfg = self.cfg
         model = self.models[stage]
         steps, budget = self._limits(stage)
-        step_fn = STEP[stage]
+        step_fn = STEP.get(stage)
         n = len(self.train_t)
         last_ckpt = time.monotonic()
         bar = tqdm(total=steps, initial=self.state["step"], desc=stage, disable=self.quiet)
@@ -303,7 +353,10 @@ class Trainer:
             idx = torch.randint(0, n, (cfg.train.batch_size,), generator=self.rng)
             view = torch.randint(0, 2, (cfg.train.batch_size,), generator=self.rng)
             b = make_batch(self.train_t, idx, view, cfg.loss.sil_views)
-            loss, info = step_fn(model, b, cfg)
+            if stage in IMAGINED:
+                loss, info = self._imagined_step(model, b)
+            else:
+                loss, info = step_fn(model, b, cfg)
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(trainable(model, stage), cfg.train.grad_clip)
@@ -332,9 +385,35 @@ class Trainer:
         if stage not in self.best_states:  # no validation ran (zero steps)
             self.best_states[stage] = copy.deepcopy(model.state_dict())
 
+    def _imagined_step(self, model: ToolSynthesisModel, b: Batch) -> tuple[torch.Tensor, dict]:
+        """The task loss on the dataset's tools plus w_imagined times the loss on the imagined pool."""
+        tc = self.cfg.train
+        if self.pool is None or self.state["step"] % tc.pool_every == 0:
+            new = imagined_pool(model, self.train_t, self.train_tasks, self.cfg, self.rng)
+            old = self.pool or new
+            self.pool = tuple(torch.cat([o, w])[-tc.pool_max :] if o is not w else w for o, w in zip(old, new))  # type: ignore[assignment]
+            model.psi.eval()  # imagined_pool() restored train mode: the tool model stays frozen
+            model.decoder.eval()
+            self._log(
+                {
+                    "stage": self.state["stage"],
+                    "step": self.state["step"],
+                    "pool": len(self.pool[2]),
+                    "pool_pass": float(self.pool[2].float().mean()),
+                    "new_pass": float(new[2].float().mean()),
+                }
+            )
+        l_task, info = unaware_step(model, b, self.cfg)
+        idx_all, z_all, label_all = self.pool
+        pick = torch.randint(0, len(label_all), (tc.batch_size,), generator=self.rng)
+        zg = model.encode_task(task_input(self.train_t.task[idx_all[pick]]))
+        l_im = F.cross_entropy(model.logits(zg, z_all[pick]), label_all[pick])
+        info["imagined"] = float(l_im.detach())
+        return l_task + tc.w_imagined * l_im, info
+
     def _validate(self, stage: str, model: ToolSynthesisModel, step: int) -> None:
         v = validate(model, self.val_t, self.cfg, with_task=stage != "recon")
-        if stage == "unaware":  # validate() restored train mode everywhere: the tool model stays frozen
+        if stage == "unaware" or stage in IMAGINED:  # validate() restored train mode: the tool model stays frozen
             model.psi.eval()
             model.decoder.eval()
         key = "val_task" if stage != "recon" else "val_sil"
@@ -343,7 +422,7 @@ class Trainer:
         if best is None or v[key] < best[key]:
             self.state["best"][stage] = {"step": step, **v}
             self.best_states[stage] = copy.deepcopy(model.state_dict())
-        if stage == "recon":  # the reconstruction model the predictors start from: the latest weights
+        if stage == "recon" or stage in IMAGINED:  # these stages ship their latest weights
             self.best_states[stage] = copy.deepcopy(model.state_dict())
 
 
