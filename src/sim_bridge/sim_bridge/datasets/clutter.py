@@ -60,7 +60,8 @@ class ClutterConfig:
     a random orientation (otherwise upright with a random yaw). p_pack / pack_steps / pack_accel: in
     this share of the scenes, after the drop, the objects are pulled towards their mean position for
     pack_steps physics steps (240 Hz) with pack_accel (horizontal, m/s^2), so that they slide together. settle_steps: physics steps
-    before the rest check; attempts: draws of a scene before its seed is given up.
+    before the rest check; attempts: draws of a scene before a calmer arrangement is drawn (as many
+    times again; then the seed is given up).
     p_catalogue_look: chance that a simulator catalogue object keeps its own texture (else a random one).
     n_points: ground-truth surface points per object. noise: the sensor noise model.
     """
@@ -549,22 +550,26 @@ def _views(cfg: ClutterConfig, rng: np.random.Generator) -> list[CameraConfig]:
 
 
 def build_scene(wc: ClutterWorkcell, seed: int, cfg: ClutterConfig, object_set: str) -> int:
-    """Build and settle the scene of ``seed``; returns the attempt that gave a valid scene."""
+    """Build and settle the scene of ``seed``; returns the attempt that gave a valid scene. After
+    ``cfg.attempts`` failed draws, as many draws of a calmer arrangement follow (nothing stacked,
+    tilted or pulled together), so that a seed practically never fails."""
     pool = catalogue(object_set)
     keys = sorted(pool)
-    for attempt in range(cfg.attempts):
+    calm = replace(cfg, p_stack=0.0, p_tilt=0.0, p_pack=0.0)
+    for attempt in range(2 * cfg.attempts):
         rng = np.random.default_rng([seed & 0x7FFFFFFFFFFFFFFF, 28, attempt])
+        cfg_a = cfg if attempt < cfg.attempts else calm
         n = min(_n_objects(cfg, seed, rng), len(keys))
         names = [keys[i] for i in rng.choice(len(keys), size=n, replace=False)]
         wc.new_scene(seed, TX.surface_texture(rng), TX.surface_texture(rng))
-        _drop_objects(wc, [wc.entry(pool[k]) for k in names], cfg, rng)
-        accel = cfg.pack_accel if rng.uniform() < cfg.p_pack else 0.0
+        _drop_objects(wc, [wc.entry(pool[k]) for k in names], cfg_a, rng)
+        accel = cfg.pack_accel if rng.uniform() < cfg_a.p_pack else 0.0
         if not _settled(wc, cfg, accel) or not _inside(wc, cfg):
             continue
         _pose_arm(wc, rng)
         _light(wc, rng)
         return attempt
-    raise DatasetError(f"clutter scene {seed}: no valid arrangement in {cfg.attempts} attempts")
+    raise DatasetError(f"clutter scene {seed}: no valid arrangement in {2 * cfg.attempts} attempts")
 
 
 def make_clutter(wc: ClutterWorkcell, seed: int, cfg: ClutterConfig, object_set: str) -> dict:
