@@ -81,7 +81,7 @@ case "$1" in
   dreamup3d_clutter)
     [[ -f data/clutter/test/DONE ]] || $WC dataset generate clutter --out data/clutter --split all --workers 2
     # the clutter_cpu preset stops at its budget of 6 h of training wall time over all chunks; run again (or
-    # copy runs/dreamup3d_clutter_cpu/last.pt and log.jsonl to another machine) to continue where a chunk ended
+    # copy runs/dreamup3d_clutter_cpu/{last.pt,best/,log.jsonl} to another machine) to continue where a chunk ended
     OUT=runs/dreamup3d_clutter_cpu
     $WC train dreamup3d --config clutter_cpu --data data/clutter --out $OUT --workers 1 --threads 1 --resume
     # the shipped checkpoint is the best by validation ARI-FG (val split, view 0, 20 scenes)

@@ -1,13 +1,15 @@
 """DreamUp3D's clutter presets: the shrunk `clutter_test` preset (12 slots, the input colour in the clustering
 embedding, a finer background plane) has the shapes and gradients of its design and its loss falls; the
 training cache takes 640x480-style frames on the inference's pixel grid and grows by the scenes written
-since; a run resumes from its last state and stops at the preset's time budget; the robot-base cut and the
-footprint rule for stacked objects act as documented."""
+since; a run resumes from its last state and stops at the preset's time budget; the robot-base cut, the
+robot's self-filter (URDF forward kinematics of its joint state) and the footprint rule for stacked objects
+act as documented."""
 
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -204,3 +206,48 @@ def test_card_of_a_clutter_run_names_its_data_and_the_clutter_bars(tmp_path):
     assert "`workcell dataset generate clutter`" in card and "| iterations | 9 (batch 2) |" in card
     assert "**bar: ARI-FG >= 0.90** | met (0.92)" in card and "**bar: MSC-FG >= 0.80** | NOT met (0.7)" in card
     assert "**bar: box IoU accuracy at 0.7 >= 0.2** | met (0.25)" in card
+
+
+def test_robot_forward_kinematics_matches_the_simulator_and_marks_points_on_its_links():
+    """The self-filter's URDF forward kinematics gives pybullet's link frames for random joint states, and
+    near() marks points 1 cm off the link surfaces but not points 10 cm away from every link."""
+    import pybullet
+    import pybullet_data
+    from scipy.spatial import cKDTree
+
+    from dreamup3d_perception.robot_filter import RobotState, panda
+
+    model = panda()
+    client = pybullet.connect(pybullet.DIRECT)
+    try:
+        uid = pybullet.loadURDF(
+            str(Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"),
+            [-0.55, 0.0, 0.0],
+            useFixedBase=True,
+            physicsClientId=client,
+        )
+        info = [
+            pybullet.getJointInfo(uid, j, physicsClientId=client)
+            for j in range(pybullet.getNumJoints(uid, physicsClientId=client))
+        ]
+        joint = {i[1].decode(): i[0] for i in info}
+        rng = np.random.default_rng(0)
+        T = np.eye(4)
+        T[:3, 3] = [-0.55, 0.0, 0.0]
+        for _ in range(3):
+            q = np.r_[rng.uniform(-1.5, 1.5, 7), rng.uniform(0.0, 0.04, 2)]
+            for name, v in zip(model.joint_names, q):
+                pybullet.resetJointState(uid, joint[name], v, physicsClientId=client)
+            poses = model.link_poses(RobotState(q, T))
+            for i in info:
+                s = pybullet.getLinkState(uid, i[0], computeForwardKinematics=True, physicsClientId=client)
+                assert np.allclose(poses[i[12].decode()][:3, 3], s[4], atol=1e-5)
+    finally:
+        pybullet.disconnect(client)
+    state = RobotState(q, T)
+    surf = model.surface(state)
+    normal_ish = rng.normal(size=surf[:50].shape)
+    near = surf[:50] + 0.01 * normal_ish / np.linalg.norm(normal_ish, axis=1, keepdims=True)
+    far = rng.uniform(-0.4, 0.4, (400, 3)) + [0.3, 0.0, 0.2]
+    far = far[cKDTree(surf).query(far)[0] > 0.1]
+    assert model.near(near, state, 0.02).all() and not model.near(far, state, 0.02).any() and len(far)

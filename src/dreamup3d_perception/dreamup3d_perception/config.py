@@ -43,15 +43,14 @@ class PreprocessConfig:
     dbscan_eps_m: float = 0.02  # DBSCAN noise removal on the foreground (noise label -1 is dropped)
     dbscan_min_points: int = 4
     fg_min_points: int = 30  # fewer foreground points than this = an empty scene
-    robot_base_xyz: tuple[
-        float, ...
-    ] = ()  # world position of the robot base (panda_link0, its static TF); () = no robot cut
-    robot_base_radius_m: float = (
-        0.16  # points within this horizontal distance of the base (link0 of the URDF reaches 0.155 m) ...
-    )
-    robot_base_height_m: float = (
-        0.40  # ... and below this height above the table belong to the robot (links 0-1 reach 0.39 m)
-    )
+    # the robot's base: world position of panda_link0 (its static TF); () = no base cut. Points within
+    # robot_base_radius_m of it horizontally (link 0 of the URDF reaches 0.155 m) and below robot_base_height_m
+    # above the table (links 0-1 reach 0.39 m) are not input
+    robot_base_xyz: tuple[float, ...] = ()
+    robot_base_radius_m: float = 0.16
+    robot_base_height_m: float = 0.40
+    # > 0: with the robot's joint state, points within this of its links (URDF forward kinematics) are not input
+    robot_margin_m: float = 0.0
 
 
 @dataclass
@@ -304,7 +303,12 @@ def _clutter_cpu() -> DreamUp3DConfig:
     return DreamUp3DConfig(
         preset="clutter_cpu",
         preprocess=PreprocessConfig(
-            n_points=1024, n_bg_points=512, pixel_stride=4, fg_height_m=0.005, robot_base_xyz=(-0.55, 0.0, 0.0)
+            n_points=1024,
+            n_bg_points=512,
+            pixel_stride=4,
+            fg_height_m=0.005,
+            robot_base_xyz=(-0.55, 0.0, 0.0),
+            robot_margin_m=0.02,
         ),
         segmentation=SegmentationConfig(n_slots=12, embed_dim=8, color_gate_init=0.5, rgb_gate_init=0.5),
         object=ObjectConfig(bg_plane_res=64, box_on_table_max_gap_m=0.02, so3_level_infer=1, box_refine_steps=6),
@@ -328,7 +332,12 @@ def _clutter_gpu() -> DreamUp3DConfig:
     return DreamUp3DConfig(
         preset="clutter_gpu",
         preprocess=PreprocessConfig(
-            n_points=4096, n_bg_points=2048, pixel_stride=2, fg_height_m=0.005, robot_base_xyz=(-0.55, 0.0, 0.0)
+            n_points=4096,
+            n_bg_points=2048,
+            pixel_stride=2,
+            fg_height_m=0.005,
+            robot_base_xyz=(-0.55, 0.0, 0.0),
+            robot_margin_m=0.02,
         ),
         backbone=g.backbone,
         segmentation=SegmentationConfig(n_slots=16, embed_dim=8, color_gate_init=0.5, rgb_gate_init=0.5),
@@ -352,7 +361,10 @@ def _clutter_test() -> DreamUp3DConfig:
     return DreamUp3DConfig(
         preset="clutter_test",
         preprocess=dataclasses.replace(
-            t.preprocess, fg_height_m=c.preprocess.fg_height_m, robot_base_xyz=c.preprocess.robot_base_xyz
+            t.preprocess,
+            fg_height_m=c.preprocess.fg_height_m,
+            robot_base_xyz=c.preprocess.robot_base_xyz,
+            robot_margin_m=c.preprocess.robot_margin_m,
         ),
         backbone=t.backbone,
         segmentation=dataclasses.replace(t.segmentation, n_slots=12, color_gate_init=0.5, rgb_gate_init=0.5),

@@ -23,6 +23,7 @@ from tqdm import tqdm
 from dreamup3d_perception.config import DreamUp3DConfig, PreprocessConfig
 from dreamup3d_perception.model import Batch, Views
 from dreamup3d_perception.preprocess import camera_model, frame_points, in_workspace, prepare_input, to_table
+from dreamup3d_perception.robot_filter import RobotState
 from workcell.errors import DatasetError, InputError
 from workcell.records import RGBDFrame
 
@@ -38,6 +39,17 @@ def scene_files(root: str | Path, split: str) -> list[Path]:
     if not files:
         raise DatasetError(f"{d}: no scene_*.npz files")
     return files
+
+
+ROBOT_KEYS = ("joint_positions", "T_world_base")  # the robot's own state, where a scene file records it
+
+
+def robot_state(scene: dict, v: int) -> RobotState | None:
+    """The robot's joint state at view v ((J,) or (V, J) joint_positions) and its base pose, if the scene has them."""
+    if not all(k in scene for k in ROBOT_KEYS):
+        return None
+    q, T = np.asarray(scene["joint_positions"]), np.asarray(scene["T_world_base"])
+    return RobotState(q[v] if q.ndim == 2 else q, T[v] if T.ndim == 3 else T)
 
 
 def view_frame(scene: dict, v: int) -> RGBDFrame:
@@ -57,7 +69,7 @@ def _scene_entry(
     for v in range(V):
         fr = view_frame(scene, v)
         try:
-            mi = prepare_input(fr, cfg, rng, stride=stride)
+            mi = prepare_input(fr, cfg, rng, stride=stride, robot=robot_state(scene, v))
         except InputError:
             mi = None
         inputs.append(mi)
@@ -118,7 +130,7 @@ def _build_chunk(args: tuple[list[str], dict, int, int]) -> list[dict | None]:
         rng = np.random.default_rng([seed, int(Path(f).stem.rsplit("_", 1)[1])])
         try:
             with np.load(f, allow_pickle=False) as z:
-                scene = {k: z[k] for k in ("rgb", "depth", "K", "T_world_camera")}
+                scene = {k: z[k] for k in ("rgb", "depth", "K", "T_world_camera", *ROBOT_KEYS) if k in z.files}
         except (OSError, ValueError, KeyError, EOFError):
             out.append(None)
             continue

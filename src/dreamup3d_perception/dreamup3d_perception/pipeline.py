@@ -23,6 +23,7 @@ from scipy.spatial import cKDTree
 from dreamup3d_perception.checkpoint import load_model
 from dreamup3d_perception.model import Batch, DreamUp3D, Views, occupancy
 from dreamup3d_perception.preprocess import ModelInput, in_workspace, prepare_input, validate_frame
+from dreamup3d_perception.robot_filter import RobotState
 from workcell.records import ObjectEstimate, Pose, RGBDFrame, SceneEstimate
 
 
@@ -102,13 +103,15 @@ class DreamUp3DPipeline:
         return [str(i) for i in ids]
 
     # -------------------------------------------------------------- main
-    def process(self, frame: RGBDFrame) -> SceneEstimate:
+    def process(self, frame: RGBDFrame, robot: RobotState | None = None) -> SceneEstimate:
+        """One frame -> SceneEstimate. robot: the robot's joint state and base pose at the frame (from
+        /joint_states and TF), so that the points on its links are not taken for objects (clutter presets)."""
         torch.set_num_threads(self.cfg.threads)
         t0 = time.perf_counter()
         validate_frame(frame)
         pcfg = self.model.cfg.preprocess
         rng = np.random.default_rng(self.cfg.seed)
-        mi = prepare_input(frame, pcfg, rng)
+        mi = prepare_input(frame, pcfg, rng, robot=robot)
         timings = {"preprocess": time.perf_counter() - t0}
         H, W = frame.depth.shape
         mask = np.zeros((H, W), np.uint16)

@@ -3,7 +3,7 @@
 Steps: deproject the depth with the camera model; fit the table plane by RANSAC; express the
 points in a table frame (z = plane normal towards the camera); crop the workspace; keep the
 points above the plane as foreground candidates (without the robot's base, where its position is
-configured); remove outliers (statistical kNN test, then
+configured, and without the points on its links, where its joint state is given); remove outliers (statistical kNN test, then
 DBSCAN noise); sample N foreground points and N_bg table points.
 """
 
@@ -15,6 +15,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from dreamup3d_perception.config import PreprocessConfig
+from dreamup3d_perception.robot_filter import RobotState, panda
 from workcell.errors import InputError
 from workcell.geometry import deproject_depth
 from workcell.records import CameraModel, RGBDFrame
@@ -198,9 +199,16 @@ def sample_rows(n_have: int, n_want: int, rng: np.random.Generator) -> np.ndarra
 
 
 def prepare_input(
-    frame: RGBDFrame, cfg: PreprocessConfig, rng: np.random.Generator | None = None, stride: int | None = None
+    frame: RGBDFrame,
+    cfg: PreprocessConfig,
+    rng: np.random.Generator | None = None,
+    stride: int | None = None,
+    robot: RobotState | None = None,
 ) -> ModelInput:
-    """The whole preprocessing of one frame. Raises InputError on unusable frames."""
+    """The whole preprocessing of one frame. Raises InputError on unusable frames.
+
+    robot: the robot's joint state and base pose at the frame (its proprioception); with
+    ``cfg.robot_margin_m`` > 0 the points on its links are not input."""
     rng = rng if rng is not None else np.random.default_rng(0)
     validate_frame(frame)
     stride = stride if stride is not None else (cfg.pixel_stride if frame.depth.shape[1] > 256 else 1)
@@ -212,6 +220,9 @@ def prepare_input(
     ws = in_workspace(pt, cfg)
     if frame.T_world_camera is not None and len(cfg.robot_base_xyz) == 3:
         ws &= ~robot_base_points(pts, pt, cfg)
+    if robot is not None and cfg.robot_margin_m > 0 and frame.T_world_camera is not None:
+        near = np.flatnonzero(ws)
+        ws[near[panda().near(pts[near], robot, cfg.robot_margin_m)]] = False
     h = pt[:, 2]
     fg = ws & (h > cfg.fg_height_m)
     bg = ws & (np.abs(h) <= cfg.plane_threshold_m)
