@@ -16,3 +16,6 @@
     publish_tf: true
     threads: 1                         # torch threads for inference
     tf_timeout_s: 0.5                  # largest stamp gap of a usable world <- camera transform
+    autostart: true                    # configure + activate at start (false: a managed start, `workcell lifecycle set`)
+    stale_after_s: 1.0                 # no RGB-D pair for this long = "stale input" (WARN on /diagnostics)
+    time_jump_back_s: 0.0              # a frame stamp further back than this resets the object ids (a looped bag)

@@ -12,6 +12,10 @@ launch:
     name: threads
     default: "1"
     description: "torch threads for inference"
+- arg:
+    name: autostart
+    default: "true"
+    description: "configure and activate at start; false: the node waits unconfigured for `workcell lifecycle set <node> configure`"
 - node:
     pkg: apex_tracker
     exec: apex_tracker
@@ -23,3 +27,5 @@ launch:
       value: "$(var checkpoint)"
     - name: threads
       value: "$(var threads)"
+    - name: autostart
+      value: "$(var autostart)"

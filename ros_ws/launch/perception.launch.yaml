@@ -16,6 +16,10 @@ launch:
     name: threads
     default: "1"
     description: "torch threads for inference"
+- arg:
+    name: autostart
+    default: "true"
+    description: "configure and activate at start; false: the node waits unconfigured for `workcell lifecycle set <node> configure`"
 - node:
     pkg: dreamup3d_perception
     exec: dreamup3d_perception
@@ -29,3 +33,5 @@ launch:
       value: "$(var mode)"
     - name: threads
       value: "$(var threads)"
+    - name: autostart
+      value: "$(var autostart)"

@@ -24,9 +24,18 @@ Entry = tuple[str, str]
 COMMANDS: dict[str, tuple[object, str]] = {
     "run": ("workcell.cli.run_cmd", "run a package's executable, resolved through the ament index (like `ros2 run`)"),
     "launch": ("workcell.launch.cli", "start the nodes of a ROS 2 YAML launch file as separate processes"),
-    "topic": ("workcell.ros.topic_cmd", "live topics (no ros2cli in the wheels): list, info (publishers, QoS), hz, echo"),
-    "service": ("workcell.ros.service_cmd", "list services, or call one with a YAML request (no ros2cli in the wheels)"),
-    "lifecycle": ("workcell.cli.lifecycle_cmd", "get or change the lifecycle state of a managed node (like `ros2 lifecycle`)"),
+    "topic": (
+        "workcell.ros.topic_cmd",
+        "live topics (no ros2cli in the wheels): list, info (publishers, QoS), hz, echo",
+    ),
+    "service": (
+        "workcell.ros.service_cmd",
+        "list services, or call one with a YAML request (no ros2cli in the wheels)",
+    ),
+    "lifecycle": (
+        "workcell.cli.lifecycle_cmd",
+        "get or change the lifecycle state of a managed node (like `ros2 lifecycle`)",
+    ),
     "action": ("workcell.ros.action_cmd", "list actions, or send a goal with a YAML request and print feedback/result"),
     "record": ("workcell.bags.cli_record", "record topics to a rosbag2 MCAP directory"),
     "play": ("workcell.bags.cli_play", "publish a recorded bag with its original timing and QoS"),
@@ -40,21 +49,33 @@ COMMANDS: dict[str, tuple[object, str]] = {
     "replay": ("workcell.bags.cli_replay", "run a perception pipeline over a bag offline and write a new bag"),
     "dataset": (
         {
-            "generate": ("sim_bridge.datasets.cli_generate", "generate a simulated dataset (pushing, tabletop, video3d)"),
+            "generate": (
+                "sim_bridge.datasets.cli_generate",
+                "generate a simulated dataset (pushing, tabletop, video3d)",
+            ),
             "info": ("workcell.datasets.cli_info", "summarise a generated dataset"),
         },
         "generate and inspect training/evaluation datasets",
     ),
-    "evaluate": ("workcell.evaluation.cli", "score perception output against ground truth; writes metrics.json, report, figures"),
+    "evaluate": (
+        "workcell.evaluation.cli",
+        "score perception output against ground truth; writes metrics.json, report, figures",
+    ),
     "train": (
         {
             "dreamup3d": ("dreamup3d_perception.train", "train the DreamUp3D / ObPose model"),
             "apex": ("apex_tracker.train", "train the APEX tracker"),
-            "tool_synthesis": ("tool_synthesis.train", "train the tool-synthesis model (thesis ch. 3): task-driven and task-unaware"),
+            "tool_synthesis": (
+                "tool_synthesis.train",
+                "train the tool-synthesis model (thesis ch. 3): task-driven and task-unaware",
+            ),
         },
         "train a model from a named preset",
     ),
-    "imagine": ("tool_synthesis.cli_imagine", "imagine a tool for a reaching-task image: its mesh (.obj, .ply) and the morph (PNG)"),
+    "imagine": (
+        "tool_synthesis.cli_imagine",
+        "imagine a tool for a reaching-task image: its mesh (.obj, .ply) and the morph (PNG)",
+    ),
     "render": ("dreamup3d_perception.render_cli", "render an inferred scene from a novel viewpoint (RGB + depth)"),
     "bench": (
         {
@@ -65,8 +86,14 @@ COMMANDS: dict[str, tuple[object, str]] = {
             "apex": ("apex_tracker.bench", "APEX frame rate"),
             "rearrange": ("rearrange_planner.bench", "rearrangement task benchmark (thesis Table 4.4)"),
             "tool_synthesis": ("tool_synthesis.bench", "tool selection and tool imagination (thesis Table 3.1)"),
-            "soak": ("rearrange_planner.soak", "the whole stack for --minutes: RSS per process, perception latency, drops, errors"),
-            "transport": ("workcell.ros.bench_transport", "640x480 RGB-D latency/loss between two processes: shared-memory profile vs DDS defaults"),
+            "soak": (
+                "rearrange_planner.soak",
+                "the whole stack for --minutes: RSS per process, perception latency, drops, errors",
+            ),
+            "transport": (
+                "workcell.ros.bench_transport",
+                "640x480 RGB-D latency/loss between two processes: shared-memory profile vs DDS defaults",
+            ),
         },
         "benchmarks that write their figures to a file",
     ),

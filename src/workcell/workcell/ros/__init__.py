@@ -11,6 +11,9 @@
 - ``runner``: ``spin_node``, the ``main()`` of every node (clean Ctrl-C/SIGTERM, one-line errors).
 - ``latest_frame``: ``LatestFrameWorker``, the perception nodes' worker thread: the model runs on the newest
   frame only; frames replaced while it is busy are counted as drops, bad frames as rejections.
+- ``managed``: ``ManagedPerceptionNode``, the lifecycle skeleton of the perception nodes (configure/activate/
+  deactivate/cleanup hooks, autostart, /diagnostics in every state) and the input faults they report.
+- ``faults``: rclpy-free logic of those reports: stale input, time jumps of stamps and clock, the QoS advice.
 - ``bench_transport``: ``workcell bench transport`` (640x480 RGB-D latency, SHM vs defaults).
 - ``tf_buffer``: a small TF buffer (tf2_ros is not in the wheels) fed from /tf and /tf_static;
   ``lookup(target, source, stamp_ns)`` composes the frame tree.

@@ -1,9 +1,11 @@
 """Per-node health counters published on /diagnostics.
 
 ``NodeStats`` counts frames in/out, dropped frames, rejected inputs by reason, latency and
-output rate. It needs no rclpy (only the diagnostic_msgs message types), so it is unit
-tested on its own; a node attaches it with ``attach_diagnostics(node, stats)``, which
-publishes one diagnostic_msgs/DiagnosticArray per second.
+output rate, and holds named warnings (stale input, incompatible QoS, a time jump) and the
+lifecycle state of a managed node. It needs no rclpy (only the diagnostic_msgs message
+types), so it is unit tested on its own; a node attaches it with
+``attach_diagnostics(node, stats)``, which publishes one diagnostic_msgs/DiagnosticArray
+per second of steady time (and at once on ``publish()``).
 
 Typical node code::
 
@@ -69,6 +71,8 @@ class NodeStats:
     _out_times: deque = field(default_factory=deque, repr=False)
     _recent_problems: deque = field(default_factory=deque, repr=False)
     _error: str = ""
+    _state: str = ""
+    _warnings: dict = field(default_factory=dict, repr=False)
     _extra: dict = field(default_factory=dict, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
@@ -111,6 +115,29 @@ class NodeStats:
         """Mark the node as failing (e.g. model not loaded); '' clears it."""
         with self._lock:
             self._error = message
+
+    def set_warning(self, key: str, message: str | None, hold_s: float | None = None) -> None:
+        """A named condition that makes the status WARN (e.g. "stale": "stale input: ..."), with ``message``
+        as the status message; None or '' clears it. ``hold_s``: the warning clears itself after that long."""
+        until = None if hold_s is None else self.clock() + float(hold_s)
+        with self._lock:
+            if message:
+                self._warnings[key] = (str(message), until)
+            else:
+                self._warnings.pop(key, None)
+
+    def warnings(self) -> list[str]:
+        """The messages of the warnings in force, in the order they were set."""
+        now = self.clock()
+        with self._lock:
+            for key in [k for k, (_, until) in self._warnings.items() if until is not None and now > until]:
+                del self._warnings[key]
+            return [m for m, _ in self._warnings.values()]
+
+    def set_state(self, state: str) -> None:
+        """The node's lifecycle state (unconfigured, inactive, active, finalized); '' for a plain node."""
+        with self._lock:
+            self._state = state
 
     def set_value(self, key: str, value: object) -> None:
         """An extra key/value shown in the status (e.g. the pipeline name)."""
@@ -162,17 +189,29 @@ class NodeStats:
                 "latency_s": lat,
                 "recent_problems": len(self._recent_problems),
                 "error": self._error,
+                "state": self._state,
                 "extra": dict(self._extra),
             }
 
     def level(self) -> tuple[int, str]:
-        """(level, message): ERROR if set_error, WARN on drops/rejections in the window, else OK."""
+        """(level, message): ERROR if set_error; WARN while a warning is set (its message); OK with the lifecycle
+        state of a managed node that is not active; WARN on drops/rejections in the window; else OK (the rate)."""
         s = self.summary()
         if s["error"]:
             return ERROR, str(s["error"])
+        warnings = self.warnings()
+        if warnings:
+            return WARN, "; ".join(warnings)
+        if s["state"] and s["state"] != "active":
+            return OK, str(s["state"])
         if s["recent_problems"]:
             n_rej = sum(s["rejected"].values())  # type: ignore[union-attr]
-            return WARN, f"{n_rej} rejected, {s['dropped']} dropped in total; problems in the last {self.window_s:g} s"
+            last = s["extra"].get("last rejection")  # type: ignore[union-attr]
+            tail = f"; last rejection: {last}" if n_rej and last else ""
+            return (
+                WARN,
+                f"{n_rej} rejected, {s['dropped']} dropped in total; problems in the last {self.window_s:g} s{tail}",
+            )
         if s["frames_in"] == 0 and s["frames_out"] == 0:
             return OK, "waiting for input"
         return OK, f"{s['rate_hz']:.1f} Hz"
@@ -191,6 +230,8 @@ class NodeStats:
             ("latency p95 (ms)", f"{lat['p95'] * 1e3:.1f}"),  # type: ignore[index]
             ("latency max (ms)", f"{lat['max'] * 1e3:.1f}"),  # type: ignore[index]
         ]
+        if s["state"]:
+            values.append(("lifecycle state", s["state"]))
         values += [(f"rejected: {k}", v) for k, v in sorted(s["rejected"].items())]  # type: ignore[union-attr]
         values += [(str(k), v) for k, v in s["extra"].items()]  # type: ignore[union-attr]
         return DiagnosticStatus(
@@ -212,16 +253,46 @@ def status_values(status: DiagnosticStatus) -> dict[str, str]:
     return {kv.key: kv.value for kv in status.values}
 
 
-def attach_diagnostics(node, stats: NodeStats, period_s: float = 1.0):  # noqa: ANN001, ANN201
+class DiagnosticsPublisher:
+    """Publishes a node's ``NodeStats`` on /diagnostics every ``period_s`` (steady time: the status keeps coming
+    when a simulated clock stops), and at once on ``publish()`` (a state change: stale input, a time jump).
+
+    before_publish: called before each status is built (e.g. to copy the lifecycle state into the stats).
+    """
+
+    def __init__(
+        self,
+        node,
+        stats: NodeStats,
+        period_s: float = 1.0,  # noqa: ANN001 - rclpy Node
+        before_publish: Callable[[], None] | None = None,
+    ) -> None:
+        from rclpy.clock import Clock, ClockType
+
+        from workcell.ros.qos import reliable_qos
+
+        self.node = node
+        self.stats = stats
+        self.before_publish = before_publish
+        self._pub = node.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, reliable_qos(10))
+        self.timer = node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def publish(self) -> None:
+        """Publish the current status now."""
+        if self.before_publish is not None:
+            self.before_publish()
+        self._pub.publish(self.stats.to_array(self.node.get_clock().now().nanoseconds))
+
+
+def attach_diagnostics(
+    node,
+    stats: NodeStats,
+    period_s: float = 1.0,  # noqa: ANN001 - rclpy Node
+    before_publish: Callable[[], None] | None = None,
+) -> DiagnosticsPublisher:
     """Publish ``stats`` on /diagnostics every ``period_s`` from ``node`` (an rclpy Node).
 
-    Returns the timer. The publisher is reliable, depth 10 (as diagnostic_updater does).
+    Returns the DiagnosticsPublisher (``publish()`` sends a status at once). The publisher is reliable, depth 10
+    (as diagnostic_updater does).
     """
-    from workcell.ros.qos import reliable_qos
-
-    pub = node.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, reliable_qos(10))
-
-    def _tick() -> None:
-        pub.publish(stats.to_array(node.get_clock().now().nanoseconds))
-
-    return node.create_timer(period_s, _tick)
+    return DiagnosticsPublisher(node, stats, period_s, before_publish)

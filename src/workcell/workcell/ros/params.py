@@ -54,8 +54,13 @@ def _ros_type(kind: type, is_list: bool):  # noqa: ANN202
     T = Parameter.Type  # noqa: N806
 
     return {
-        (bool, False): T.BOOL, (int, False): T.INTEGER, (float, False): T.DOUBLE, (str, False): T.STRING,
-        (bool, True): T.BOOL_ARRAY, (int, True): T.INTEGER_ARRAY, (float, True): T.DOUBLE_ARRAY,
+        (bool, False): T.BOOL,
+        (int, False): T.INTEGER,
+        (float, False): T.DOUBLE,
+        (str, False): T.STRING,
+        (bool, True): T.BOOL_ARRAY,
+        (int, True): T.INTEGER_ARRAY,
+        (float, True): T.DOUBLE_ARRAY,
         (str, True): T.STRING_ARRAY,
     }[(kind, is_list)]
 
@@ -82,7 +87,9 @@ def _declare_one(node, name: str, default: Any, kind: type, is_list: bool, descr
         desc.dynamic_typing = True
         value = node.declare_parameter(name, list(default) if is_list else default, desc).value
         items = value if is_list and isinstance(value, (list, tuple)) else [value]
-        if is_list != isinstance(value, (list, tuple)) or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in items):
+        if is_list != isinstance(value, (list, tuple)) or any(
+            isinstance(v, bool) or not isinstance(v, (int, float)) for v in items
+        ):
             raise ConfigError(f"parameter {name!r} must be {_kind_name(kind, is_list)}, got {value!r}") from None
         value = [float(v) for v in value] if is_list else float(value)
     if value is None and is_list:
@@ -112,9 +119,13 @@ def declare_config(
         default = getattr(defaults, f.name)
         hint = hints.get(f.name)
         if dataclasses.is_dataclass(default):
-            values[f.name] = declare_config(node, type(default), {k[len(f.name) + 1:]: v for k, v in descriptions.items()
-                                                                   if k.startswith(f.name + ".")},
-                                            prefix=name + ".", read_only=read_only)
+            values[f.name] = declare_config(
+                node,
+                type(default),
+                {k[len(f.name) + 1 :]: v for k, v in descriptions.items() if k.startswith(f.name + ".")},
+                prefix=name + ".",
+                read_only=read_only,
+            )
             continue
         kind, is_list = _kind_of(default, hint)
         help_ = descriptions.get(f.name) or str(f.metadata.get("help", ""))
@@ -135,3 +146,84 @@ def declare_config(
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"parameters of {cfg_cls.__name__}: {exc}") from None
     return cfg
+
+
+def ranged(
+    description: str, lo: float | None = None, hi: float | None = None, step: float | None = None, **fields: Any
+):  # noqa: ANN201 - rcl_interfaces ParameterDescriptor
+    """A ParameterDescriptor whose value must lie in [lo, hi]: an IntegerRange when both bounds are ints, else a
+    FloatingPointRange. rclpy then refuses a value outside it, at start and in set_parameters, with a reason
+    naming the range. ``fields``: other descriptor fields (read_only, dynamic_typing, additional_constraints)."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+    desc = ParameterDescriptor(description=description, **fields)
+    if lo is None or hi is None:
+        return desc
+    if isinstance(lo, int) and isinstance(hi, int) and not isinstance(lo, bool):
+        desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=int(step or 1))]
+    else:
+        desc.floating_point_range = [
+            FloatingPointRange(from_value=float(lo), to_value=float(hi), step=float(step or 0.0))
+        ]
+    lo_s, hi_s = (f"{v:g}" for v in (lo, hi))
+    desc.additional_constraints = (
+        desc.additional_constraints + "; " if desc.additional_constraints else ""
+    ) + f"in [{lo_s}, {hi_s}]"
+    return desc
+
+
+def declare_ranged(
+    node,
+    name: str,
+    default: Any,
+    description: str,
+    lo: float | None = None,  # noqa: ANN001
+    hi: float | None = None,
+    **fields: Any,
+) -> Any:
+    """Declare one parameter with ``ranged(...)``; a start value outside the range or of the wrong type raises
+    ConfigError naming the parameter (spin_node prints it and exits 1). An integer given for a float parameter
+    is accepted (the descriptor then allows dynamic typing; ``check_values`` keeps refusing non-numbers and
+    values outside the range at run time). Returns the value."""
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+    desc = ranged(description, lo, hi, **fields)
+    try:
+        value = node.declare_parameter(name, default, desc).value
+    except InvalidParameterTypeException as exc:
+        if not isinstance(default, float):
+            raise ConfigError(f"parameter {name!r}: {exc}") from None
+        desc.dynamic_typing = True
+        value = node.declare_parameter(name, default, desc).value
+    except InvalidParameterValueException as exc:
+        raise ConfigError(f"parameter {name!r}: {exc}") from None
+    reason = _value_problem(desc, value)
+    if reason:
+        raise ConfigError(f"parameter {name!r}: {reason}")
+    return float(value) if isinstance(default, float) else value
+
+
+def _value_problem(desc, value: Any) -> str:  # noqa: ANN001 - rcl_interfaces ParameterDescriptor
+    """Why ``value`` does not fit the numeric range of ``desc`` ('' when it does or there is none)."""
+    ranges = list(desc.floating_point_range) + list(desc.integer_range)
+    if not ranges:
+        return ""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f"must be a number, got {value!r}"
+    r = ranges[0]
+    if not r.from_value <= value <= r.to_value:
+        return f"{value!r} is outside [{r.from_value:g}, {r.to_value:g}]"
+    return ""
+
+
+def check_values(node, params) -> str:  # noqa: ANN001 - rclpy Node, list of rclpy Parameter
+    """For an on-set-parameters callback: why one of ``params`` does not fit its descriptor's range ('' when all
+    do). rclpy checks the ranges itself for values of the declared type; this also covers the integer given to a
+    float parameter declared with dynamic typing."""
+    for p in params:
+        if not node.has_parameter(p.name):
+            continue
+        problem = _value_problem(node.describe_parameter(p.name), p.value)
+        if problem:
+            return f"{p.name}: {problem}"
+    return ""

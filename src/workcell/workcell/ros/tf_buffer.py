@@ -54,8 +54,9 @@ class TfBuffer:
         self._lock = threading.Lock()
 
     # --- feeding ------------------------------------------------------------------------------
-    def set_transform(self, T_parent_child: np.ndarray, parent: str, child: str, stamp_ns: int,
-                      static: bool = False) -> None:
+    def set_transform(
+        self, T_parent_child: np.ndarray, parent: str, child: str, stamp_ns: int, static: bool = False
+    ) -> None:
         """Store ``T_parent_child`` (4x4). A child that changes parent is re-parented."""
         parent, child = _strip(parent), _strip(child)
         if not parent or not child:
@@ -136,8 +137,9 @@ class TfBuffer:
             )
         return edge.mats[best], edge.stamps[best]
 
-    def lookup(self, target: str, source: str, stamp_ns: int | None = None,
-               tolerance_ns: int = 100_000_000) -> np.ndarray:
+    def lookup(
+        self, target: str, source: str, stamp_ns: int | None = None, tolerance_ns: int = 100_000_000
+    ) -> np.ndarray:
         """``T_target_source`` (4x4): maps points in ``source`` to ``target``.
 
         stamp_ns None: the latest transform of every edge. Otherwise for each dynamic edge
@@ -146,8 +148,9 @@ class TfBuffer:
         """
         return self.lookup_with_stamp(target, source, stamp_ns, tolerance_ns)[0]
 
-    def lookup_with_stamp(self, target: str, source: str, stamp_ns: int | None = None,
-                          tolerance_ns: int = 100_000_000) -> tuple[np.ndarray, int | None]:
+    def lookup_with_stamp(
+        self, target: str, source: str, stamp_ns: int | None = None, tolerance_ns: int = 100_000_000
+    ) -> tuple[np.ndarray, int | None]:
         """As ``lookup``; also returns the oldest dynamic stamp used (None if all static)."""
         target, source = _strip(target), _strip(source)
         with self._lock:
@@ -160,8 +163,9 @@ class TfBuffer:
             up_src, up_tgt = self._chain(source), self._chain(target)
             common = next((f for f in up_src if f in set(up_tgt)), None)
             if common is None:
-                raise TransformError(f"frames {target!r} and {source!r} are not connected (roots "
-                                     f"{up_tgt[-1]!r} and {up_src[-1]!r})")
+                raise TransformError(
+                    f"frames {target!r} and {source!r} are not connected (roots {up_tgt[-1]!r} and {up_src[-1]!r})"
+                )
             stamps: list[int] = []
             # T_common_source = T_common_a ... T_b_source
             T_common_source = np.eye(4)
@@ -178,8 +182,9 @@ class TfBuffer:
                     stamps.append(st)
         return np.linalg.inv(T_common_target) @ T_common_source, (min(stamps) if stamps else None)
 
-    def can_transform(self, target: str, source: str, stamp_ns: int | None = None,
-                      tolerance_ns: int = 100_000_000) -> bool:
+    def can_transform(
+        self, target: str, source: str, stamp_ns: int | None = None, tolerance_ns: int = 100_000_000
+    ) -> bool:
         try:
             self.lookup(target, source, stamp_ns, tolerance_ns)
         except TransformError:
@@ -201,8 +206,13 @@ class TfListener:
     ``self.rejected``; the listener keeps running.
     """
 
-    def __init__(self, node, buffer: TfBuffer, tf_topic: str | None = None,  # noqa: ANN001 (rclpy Node)
-                 tf_static_topic: str | None = None) -> None:
+    def __init__(
+        self,
+        node,
+        buffer: TfBuffer,
+        tf_topic: str | None = None,  # noqa: ANN001 (rclpy Node)
+        tf_static_topic: str | None = None,
+    ) -> None:
         from tf2_msgs.msg import TFMessage
 
         from workcell.constants import TOPIC_TF, TOPIC_TF_STATIC
@@ -213,9 +223,16 @@ class TfListener:
         self.rejected = 0
         self._subs = [
             node.create_subscription(TFMessage, tf_topic or TOPIC_TF, lambda m: self._on(m, False), sensor_qos(100)),
-            node.create_subscription(TFMessage, tf_static_topic or TOPIC_TF_STATIC, lambda m: self._on(m, True),
-                                     latched_qos(100)),
+            node.create_subscription(
+                TFMessage, tf_static_topic or TOPIC_TF_STATIC, lambda m: self._on(m, True), latched_qos(100)
+            ),
         ]
+
+    def destroy(self) -> None:
+        """Destroy the two subscriptions (a managed node's cleanup)."""
+        for sub in self._subs:
+            self.node.destroy_subscription(sub)
+        self._subs = []
 
     def _on(self, msg, static: bool) -> None:  # noqa: ANN001
         try:
