@@ -23,11 +23,13 @@ STAGE_TEXT = {
     "recon": "3D reconstruction (psi, psi'; eq. 3.2)",
     "driven": "task-driven: predictor (phi, sigma) with the tool model, L_recon + L_task (eq. 3.4)",
     "unaware": "task-unaware: predictor on the frozen tool model",
+    "driven_imagined": "task-driven predictor, tool model frozen, also on imagined latents labelled by the trial",
+    "unaware_imagined": "task-unaware predictor, likewise",
 }
 
 
 def card_text(run: Path, bench: dict | None, command: str) -> str:
-    blob = torch.load(run / "model.pt", map_location="cpu", weights_only=False)
+    blob = torch.load(run / "model.pt", map_location="cpu", weights_only=True)
     cfg = blob["config"]
     state = blob["meta"].get("train", {})
     m, t, im = cfg["model"], cfg["train"], cfg["imagine"]
@@ -52,6 +54,10 @@ def card_text(run: Path, bench: dict | None, command: str) -> str:
         "## Recipe (`workcell train tool_synthesis --config cpu`, one thread)",
         "",
         f"Batch {t['batch_size']}, Adam lr {t['lr']}; each stage stops at its step count or its time budget.",
+        "The imagined stages refresh a pool every "
+        f"{t['pool_every']} steps: {t['pool_size']} training tasks imagined from other training tools for "
+        f"{t['pool_steps_min']}-{t['pool_steps_max']} steps and {t['pool_random']} latents drawn from the cube, each "
+        f"judged by the trial on its decoded mesh (at most {t['pool_max']} kept; loss weight {t['w_imagined']}).",
         "",
         "| stage | what | steps reached | wall (s) | chosen weights (validation) |",
         "|---|---|---|---|---|",
@@ -60,17 +66,30 @@ def card_text(run: Path, bench: dict | None, command: str) -> str:
         "recon": (t["recon_steps"], t["recon_budget_s"]),
         "driven": (t["driven_steps"], t["driven_budget_s"]),
         "unaware": (t["unaware_steps"], t["unaware_budget_s"]),
+        "driven_imagined": (t["imagined_steps"], t["imagined_budget_s"]),
+        "unaware_imagined": (t["imagined_steps"], t["imagined_budget_s"]),
     }
     log = []
     if (run / "train_log.jsonl").exists():
         log = [json.loads(x) for x in (run / "train_log.jsonl").read_text().splitlines() if x.strip()]
-    for stage in ("recon", "driven", "unaware"):
+    for stage in STAGE_TEXT:
         rows = [r for r in log if r["stage"] == stage]
+        if stage not in state.get("done", []):
+            continue
         steps = max((r["step"] for r in rows), default=0)
         wall = state.get("elapsed", {}).get(stage, float("nan"))
         best = state.get("best", {}).get(stage, {})
         if stage == "recon":
             chosen = f"last; silhouette loss {best.get('val_sil', float('nan')):.3f}" if best else "-"
+        elif stage.endswith("_imagined"):
+            pools = [r for r in rows if "pool_pass" in r]
+            last_val = [r for r in rows if "val_task" in r][-1:]
+            chosen = (
+                f"last; task loss {last_val[0]['val_task']:.3f}, accuracy {100 * last_val[0]['val_acc']:.1f} %; "
+                f"{len(pools)} pools, {pools[-1]['pool']} latents, {100 * pools[-1]['pool_pass']:.0f} % pass the trial"
+                if pools and last_val
+                else "last"
+            )
         else:
             chosen = (
                 (

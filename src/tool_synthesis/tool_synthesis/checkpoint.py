@@ -43,7 +43,7 @@ def load_model(path: Path | None = None) -> tuple[ToolSynthConfig, dict[str, Too
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint")
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=False)
+        blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - torch raises many types for a corrupt file
         raise CheckpointError(f"{path} is not a readable checkpoint: {exc}") from exc
     if not isinstance(blob, dict) or blob.get("format") != FORMAT or "setups" not in blob:
