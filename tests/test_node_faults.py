@@ -185,3 +185,59 @@ def test_apex_node_stale_input_time_jump_qos_mismatch_and_camera_info_size(tmp_p
     finally:
         apex.stop()
         probe.close()
+
+
+@pytest.mark.ros
+def test_a_jump_of_the_ros_clock_resets_at_the_next_frame() -> None:
+    """rclpy's clock-jump callback on a use_sim_time node: /clock set back, then sim time switched off."""
+    import rclpy
+    from builtin_interfaces.msg import Time
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+
+    from workcell.env import apply_ros_environment
+    from workcell.ros.managed import ManagedPerceptionNode
+
+    class Node(ManagedPerceptionNode):
+        def _configure(self) -> None:
+            pass
+
+        def _activate(self) -> None:
+            pass
+
+    apply_ros_environment()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    node = Node(
+        "clock_jump_probe", hardware_id="test", context=ctx, cli_args=["--ros-args", "-p", "use_sim_time:=true"]
+    )
+    other = rclpy.create_node("clock_jump_clock", context=ctx)
+    try:
+        node.start()
+        assert node.lifecycle_state() == "active"
+        pub = other.create_publisher(Clock, "/clock", 10)
+        ex.add_node(node)
+        ex.add_node(other)
+
+        def clock(sec: int) -> None:
+            pub.publish(Clock(clock=Time(sec=sec)))
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline and node.get_clock().now().nanoseconds != sec * S:
+                ex.spin_once(timeout_sec=0.05)
+            assert node.get_clock().now().nanoseconds == sec * S
+
+        clock(100)
+        assert node.take_time_jump(100 * S) is None
+        clock(40)
+        assert node.take_time_jump(40 * S) == "ROS clock jumped -60.000 s"  # once: the stamp itself is not a jump
+        assert node.take_time_jump(40 * S + 1) is None
+        node.set_parameters([Parameter("use_sim_time", value=False)])
+        assert node.take_time_jump(41 * S) == "ROS time switched off (use_sim_time)"
+        assert node.time_jumps.count == 2 and node.stats.summary()["extra"]["resets on time jumps"] == 2
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        other.destroy_node()
+        rclpy.shutdown(context=ctx)

@@ -85,13 +85,14 @@ class TimeJumpGuard:
         with self._lock:
             self._last, self._pending = None, None
 
-    def clock_jumped(self, delta_ns: int, what: str = "ROS clock") -> bool:
-        """The ROS clock jumped by ``delta_ns`` (or changed source): the next frame resets the state.
-        Ignored (False) while no frame has been seen since the last reset (there is nothing to carry over)."""
+    def clock_jumped(self, delta_ns: int, reason: str | None = None) -> bool:
+        """The ROS clock jumped by ``delta_ns`` (``reason``: another description, e.g. a change of time source):
+        the next frame resets the state. Ignored (False) while no frame has been seen since the last reset (there
+        is nothing to carry over)."""
         with self._lock:
             if self._last is None:
                 return False
-            self._pending = f"{what} jumped {delta_ns / 1e9:+.3f} s"
+            self._pending = reason or f"ROS clock jumped {delta_ns / 1e9:+.3f} s"
             return True
 
     def check(self, stamp_ns: int) -> str | None:

@@ -351,8 +351,11 @@ class ManagedPerceptionNode(LifecycleNode):
 
     def _on_clock_jump(self, jump) -> None:  # noqa: ANN001 - rclpy.clock.TimeJump
         change = getattr(jump.clock_change, "name", str(jump.clock_change))
-        what = "ROS clock" if change == "ROS_TIME_NO_CHANGE" else f"ROS clock ({change.lower()})"
-        self.time_jumps.clock_jumped(int(jump.delta.nanoseconds), what)
+        reason = {
+            "ROS_TIME_ACTIVATED": "ROS time switched on (use_sim_time)",
+            "ROS_TIME_DEACTIVATED": "ROS time switched off (use_sim_time)",
+        }.get(change)
+        self.time_jumps.clock_jumped(int(jump.delta.nanoseconds), reason)
 
     # --- QoS ------------------------------------------------------------------------------------------
     def qos_callbacks_pub(self, topic: str, qos: QoSProfile):  # noqa: ANN201 - rclpy PublisherEventCallbacks
