@@ -266,7 +266,7 @@ class Trainer:
         path = self.out / "last.pt"
         if not path.exists():
             raise CheckpointError(f"--resume: {path} does not exist")
-        blob = torch.load(path, map_location="cpu", weights_only=False)
+        blob = torch.load(path, map_location="cpu", weights_only=True)
         if blob["config"] != self.cfg.to_dict():
             raise CheckpointError(f"{path} was trained with another config; resume with the same --config/--set")
         self.state = blob["state"]
@@ -277,7 +277,7 @@ class Trainer:
             self.models[k].load_state_dict(sd)
         if self.state["stage"] is None:
             return
-        self._begin_stage(self.state["stage"], fresh=False)
+        self._begin_stage(self.state["stage"], fresh=self.state["stage"] not in self.models)
         if blob["opt"] is not None and self.opt is not None:
             self.opt.load_state_dict(blob["opt"])
         self.rng.set_state(blob["rng"])
