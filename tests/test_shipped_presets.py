@@ -38,10 +38,23 @@ def _apex_loaded(stored: dict[str, Any]) -> dict[str, Any]:
     return ApexConfig.from_dict(stored).to_dict()
 
 
+def _tool_synthesis_preset(name: str) -> dict[str, Any]:
+    from tool_synthesis.config import preset
+
+    return preset(name).to_dict()
+
+
+def _tool_synthesis_loaded(stored: dict[str, Any]) -> dict[str, Any]:
+    from tool_synthesis.config import ToolSynthConfig
+
+    return ToolSynthConfig.from_dict(stored).to_dict()
+
+
 # model directory prefix -> (preset by name as a dict, a checkpoint's stored config as its package loads it)
 PACKAGES: dict[str, tuple[Callable[[str], dict[str, Any]], Callable[[dict[str, Any]], dict[str, Any]]]] = {
     "dreamup3d": (_dreamup3d_preset, _dreamup3d_loaded),
     "apex": (_apex_preset, _apex_loaded),
+    "tool_synthesis": (_tool_synthesis_preset, _tool_synthesis_loaded),
 }
 
 

@@ -103,6 +103,7 @@ def card_text(run: Path, bench: dict | None, command: str) -> str:
             f"| {stage} | {STAGE_TEXT[stage]} | {steps} of {limits[stage][0]} | {wall:.0f} of "
             f"{limits[stage][1]:.0f} | {chosen} |"
         )
+    tm = bench.get("timing_one_imagination") if bench else None
     if bench:
         lines += [
             "",
@@ -125,17 +126,34 @@ def card_text(run: Path, bench: dict | None, command: str) -> str:
                     else f"{r['success_pct']:.1f} +- {r['ci95_pct']:.1f}"
                 )
             lines.append(f"| {s} | " + " | ".join(cells) + " |")
-        tm = bench.get("timing_one_imagination")
         if tm:
             lines += [
                 "",
                 f"One imagination on one thread: mean {tm['mean_s']:.2f} s, max {tm['max_s']:.2f} s "
                 f"({tm['tasks']} tasks).",
             ]
+    lines += ["", "## Limitations", ""]
+    if bench:
+        e_d, e_t = bench["imagination"]["task_driven"].get("E"), THESIS["imagination.task_driven"]["E"]
+        tot_d, tot_u = bench["imagination"]["task_driven"]["total"], bench["imagination"]["task_unaware"]["total"]
+        if e_d:
+            lines += [
+                f"- Type E (never in training) is imagined for in {e_d['success_pct']:.1f} % of its tasks against the"
+                f" thesis's {e_t[0]:.1f} %: the predictor",
+                "  is trained on A-D only and the imagined-latent stages imagine A-D tasks only.",
+            ]
+        lines += [
+            f"- Task-driven imagination ({tot_d['success_pct']:.1f} %) is above task-unaware "
+            f"({tot_u['success_pct']:.1f} %) by less than",
+            "  their 95 % intervals; the imagined-latent stages lift both.",
+        ]
+        if tm:
+            lines += [
+                f"- The slowest timed imagination ({tm['max_s']:.1f} s) ran its full {bench['imagine']['max_steps']}"
+                " steps; the time scales with the steps, and the",
+                "  machine's load adds to it (`workcell bench tool_synthesis` times single imaginations).",
+            ]
     lines += [
-        "",
-        "## Limitations",
-        "",
         "- Tools are sticks and hooks of one thickness; the decoder deforms a strip, so it cannot make a tool of",
         "  another topology (the thesis's T-shape is out of reach).",
         "- The task image must be drawn as the dataset draws it (64 x 64, 2.5 cm per pixel, the boundary at the",

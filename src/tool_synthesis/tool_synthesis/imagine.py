@@ -208,6 +208,7 @@ class Imaginer:
         res = self.cfg.model
         img = check_task_image(task_image, res.task_res)
         rgb, sil = check_tool_views(*(start if start is not None else self.default_start()), res.tool_res)
+        img, rgb, sil = (np.array(a, copy=True) for a in (img, rgb, sil))  # decoded images may be read-only
         zg = self.model.encode_task(torch.from_numpy(img).permute(2, 0, 1)[None].float() / 255.0)
         tool = torch.cat([torch.from_numpy(rgb).permute(2, 0, 1).float(), torch.from_numpy(sil)[None].float()], 0)
         zt = self.model.encode_tool(tool[None] / 255.0)
