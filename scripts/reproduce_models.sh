@@ -94,10 +94,10 @@ case "$1" in
       --eval reports/repro_dreamup3d_clutter_test
     ;;
   tool_synthesis)
-    # 16,000 / 800 / 1,250 instances (about 8 min, 3 min and 2 min on one core; no simulator)
+    # 16,000 / 800 / 1,250 instances (no simulator; training reads the first 10,000)
     [[ -f data/tools/test/DONE ]] || $WC dataset generate tools --out data/tools --split all --workers 2
-    # the three stages of the cpu preset (reconstruction 25 min, task-driven 22 min, task-unaware 8 min; each
-    # also ends at its step count), one thread
+    # the five stages of the cpu preset (reconstruction 20 min, task-driven 27 min, task-unaware 8 min, then
+    # each predictor 8 min on imagined latents; each also ends at its step count), one thread
     RESUME=(); [[ -f runs/repro_tool_synthesis_cpu/last.pt ]] && RESUME=(--resume)
     $WC train tool_synthesis --config cpu --data data/tools --out runs/repro_tool_synthesis_cpu --threads 1 "${RESUME[@]}"
     $WC bench tool_synthesis --data data/tools --checkpoint runs/repro_tool_synthesis_cpu/model.pt \
