@@ -127,8 +127,11 @@ def test_record_live_session_round_trip(tmp_path: Path) -> None:
     assert "Traceback" not in log
 
     conns, messages = read_with_rosbags(bag)
-    assert set(conns) == set(published)
-    counts = {t: sum(1 for m in messages if m[0] == t) for t in conns}
+    # `--all` also subscribes to topics of other processes in the graph (a node of an earlier test that is still
+    # leaving it); every published topic is recorded, and messages come from the publisher's topics only
+    assert set(published) <= set(conns)
+    assert {topic for topic, *_ in messages} == set(published)
+    counts = {t: sum(1 for m in messages if m[0] == t) for t in published}
     assert counts == published  # nothing lost, nothing extra
     qos = {t: c.ext.offered_qos_profiles[0] for t, c in conns.items()}
     assert qos[TOPIC_COLOR_IMAGE].reliability.name == "RELIABLE"
