@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -95,6 +96,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--batch", type=int, default=250, help="instances imagined at once")
     p.add_argument("--timing-tasks", type=int, default=10, help="tasks timed one at a time (0 = none)")
+    p.add_argument(
+        "--timing-only",
+        action="store_true",
+        help="only time single imaginations of the first --timing-tasks tasks (writes OUT.json, OUT.md)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the random walk")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
 
@@ -324,6 +330,9 @@ def run(args: argparse.Namespace) -> int:
         "machine": f"{platform.processor() or platform.machine()} ({platform.node()})",
         "thesis": {k: {s: {"success_pct": v[0], "ci95_pct": v[1]} for s, v in d.items()} for k, d in THESIS.items()},
     }
+    result["load_average"] = list(os.getloadavg())
+    if args.timing_only:
+        return _write_timing(result, time_one(models["task_driven"], a, icfg, max(1, args.timing_tasks)), args.out)
     for name in ("task_unaware", "task_driven"):
         result[f"selection.{name}"] = per_scenario(selection(models[name], a), scen)
         print(f"selection {name}: {result[f'selection.{name}']['total']['success_pct']:.1f} %", flush=True)
@@ -353,6 +362,38 @@ def run(args: argparse.Namespace) -> int:
     out.with_suffix(".json").write_text(json.dumps(_nested(result), indent=2, sort_keys=True) + "\n")
     out.with_suffix(".md").write_text(markdown(result))
     morph_figure(models["task_driven"], a, tasks, icfg, out.parent / f"{out.name}_morph.png")
+    print(f"{out.with_suffix('.json')}, {out.with_suffix('.md')}")
+    return 0
+
+
+def _write_timing(result: dict, timing: dict, out: Path) -> int:
+    """OUT.json and OUT.md of a --timing-only run."""
+    result = {k: v for k, v in result.items() if k != "thesis"} | {"timing_one_imagination": timing}
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
+    la = ", ".join(f"{x:.2f}" for x in result["load_average"])
+    out.with_suffix(".md").write_text(
+        "\n".join(
+            [
+                "# Tool synthesis: the time of one imagination",
+                "",
+                f"Command: `{result['command']}`",
+                "",
+                f"Checkpoint `{result['checkpoint']}`; the first {timing['tasks']} test tasks, one at a time, one torch "
+                f"thread: encode, at most {result['imagine']['max_steps']} steps or sigma >= "
+                f"{result['imagine']['threshold']}, decode.",
+                "",
+                "| tasks | mean s | max s | mean steps | most steps |",
+                "|---|---|---|---|---|",
+                f"| {timing['tasks']} | {timing['mean_s']:.2f} | {timing['max_s']:.2f} | {timing['mean_steps']:.0f} | "
+                f"{timing['max_steps_taken']} |",
+                "",
+                f"Machine: {result['machine']}, load average at the start {la}.",
+                "",
+            ]
+        )
+    )
     print(f"{out.with_suffix('.json')}, {out.with_suffix('.md')}")
     return 0
 
