@@ -135,5 +135,5 @@ def test_every_launch_and_parameter_file_is_installed_by_one_package() -> None:
         pkg, rel = where[0]
         assert rel == f"{path.parent.name}/{path.name}"
         assert package_file(pkg, *Path(rel).parts).resolve() == path.resolve(), "run scripts/setup.sh"
-    for model in ("dreamup3d_cpu", "apex_cpu"):
+    for model in ("dreamup3d_cpu", "apex_cpu", "tool_synthesis_cpu"):
         assert any(p == (REPO / "models" / model / "model.pt").resolve() for p in installed), model
