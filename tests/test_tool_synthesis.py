@@ -320,6 +320,17 @@ def test_bench_writes_both_halves_of_table_3_1(tiny_data: Path, tmp_path: Path) 
         assert res["imagination"][key]["total"]["n"] == 5
     assert "| total | 5 |" in out.with_suffix(".md").read_text()
     assert (out.parent / "t_morph.png").exists()
+    # --timing-only: single imaginations only, their own files
+    timing = tmp_path / "bench" / "timing"
+    targs = p.parse_args(
+        ["--data", str(tiny_data), "--instances", "1", "--checkpoint", str(ckpt), "--out", str(timing)]
+        + ["--max-steps", "20", "--timing-tasks", "2", "--timing-only"]
+    )
+    assert run(targs) == 0
+    tres = json.loads(timing.with_suffix(".json").read_text())
+    assert "selection" not in tres and tres["timing_one_imagination"]["tasks"] == 2
+    assert 0 <= tres["timing_one_imagination"]["max_steps_taken"] <= 20  # --max-steps bounds it
+    assert "| 2 |" in timing.with_suffix(".md").read_text()
 
 
 def test_imagination_raises_the_success_estimate() -> None:
