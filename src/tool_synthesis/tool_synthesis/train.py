@@ -389,9 +389,12 @@ class Trainer:
         """The task loss on the dataset's tools plus w_imagined times the loss on the imagined pool."""
         tc = self.cfg.train
         if self.pool is None or self.state["step"] % tc.pool_every == 0:
-            new = imagined_pool(model, self.train_t, self.train_tasks, self.cfg, self.rng)
-            old = self.pool or new
-            self.pool = tuple(torch.cat([o, w])[-tc.pool_max :] if o is not w else w for o, w in zip(old, new))  # type: ignore[assignment]
+            fresh = imagined_pool(model, self.train_t, self.train_tasks, self.cfg, self.rng)
+            self.pool = (  # the newest pool_max latents
+                fresh
+                if self.pool is None
+                else tuple(torch.cat([o, w])[-tc.pool_max :] for o, w in zip(self.pool, fresh))
+            )  # type: ignore[assignment]
             model.psi.eval()  # imagined_pool() restored train mode: the tool model stays frozen
             model.decoder.eval()
             self._log(
@@ -400,7 +403,7 @@ class Trainer:
                     "step": self.state["step"],
                     "pool": len(self.pool[2]),
                     "pool_pass": float(self.pool[2].float().mean()),
-                    "new_pass": float(new[2].float().mean()),
+                    "new_pass": float(fresh[2].float().mean()),
                 }
             )
         l_task, info = unaware_step(model, b, self.cfg)
