@@ -278,6 +278,11 @@ def test_recorder_starts_from_the_launch_file(tmp_path: Path, repo_root: Path) -
 def test_play_rate_0_with_topic_selection_and_start_offset(tmp_path: Path) -> None:
     src = tmp_path / "src"
     n = 20
+    gap_s = 2.0  # the bag's messages lie 2 s apart: played in real time they would take 38 s
+
+    def log_ns(i: int) -> int:
+        return CFG.start_ns + int(i * gap_s * 1e9) + 1_000_000
+
     colour: list[bytes] = []
     with BagWriter(src) as w:
         w.add_topic(TopicInfo(TOPIC_COLOR_IMAGE, "sensor_msgs/msg/Image", [make_qos("reliable", depth=10)]))
@@ -285,7 +290,7 @@ def test_play_rate_0_with_topic_selection_and_start_offset(tmp_path: Path) -> No
         w.write(TOPIC_TF_STATIC, serialize_message(static_tf(CFG)), CFG.start_ns)
         for i in range(n):
             data = serialize_message(frame_messages(CFG, i)[TOPIC_COLOR_IMAGE])
-            w.write(TOPIC_COLOR_IMAGE, data, stamp_ns(CFG, i) + 1_000_000)
+            w.write(TOPIC_COLOR_IMAGE, data, log_ns(i))
             colour.append(data)
     out = tmp_path / "replayed"
     rec = start([str(BIN / "workcell"), "record", "-o", str(out), TOPIC_COLOR_IMAGE, TOPIC_TF_STATIC,
@@ -300,8 +305,9 @@ def test_play_rate_0_with_topic_selection_and_start_offset(tmp_path: Path) -> No
         assert stop(rec) == 0
     conns, messages = read_with_rosbags(out)
     assert set(conns) == {TOPIC_COLOR_IMAGE}  # /tf_static was not selected: never published
-    first = next(i for i in range(n) if stamp_ns(CFG, i) + 1_000_000 >= CFG.start_ns + 300_000_000)
+    first = next(i for i in range(n) if log_ns(i) >= CFG.start_ns + 300_000_000)
     got = [raw for _, _, _, raw in messages]
     assert got == colour[first:]  # every frame from 0.3 s on, in order, none lost at full speed
     times = np.array([t for _, t, _, _ in messages], dtype=np.int64)
-    assert (times[-1] - times[0]) * 1e-9 < (n - 1 - first) / RATE  # faster than real time
+    # --rate 0 does not wait for the bag's clock: the frames arrive in far less than their 36 s of bag time
+    assert (times[-1] - times[0]) * 1e-9 < (n - 1 - first) * gap_s / 4
