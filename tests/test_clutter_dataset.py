@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dreamup3d_perception.preprocess import frame_points
+from dreamup3d_perception.robot_filter import panda
 from sim_bridge.core import procedural
 from sim_bridge.datasets.clutter import catalogue
 from sim_bridge.datasets.generate import GenerateRequest, generate
@@ -56,6 +58,16 @@ def test_clutter_format_and_ground_truth(clutter):
         any_contact |= bool(c.any())
         f = frame_from_sample(s, view=1)
         assert (f.camera.width, f.camera.height) == (640, 480)
+        # the robot's proprioception travels with the frame, and its self-filter finds the arm's pixels
+        assert f.robot is not None and f.robot.joint_positions.shape == (9,)
+        assert np.allclose(f.robot.T_world_base[:3, :3], np.eye(3))
+        for v in range(V):
+            pts, _, idx = frame_points(frame_from_sample(s, view=v), 4)
+            on_robot = panda().near(pts, f.robot, margin_m=0.02)
+            robot_px = s["robot_mask"][v].reshape(-1)[idx]
+            assert on_robot[~robot_px].mean() < 0.02
+            if robot_px.sum() > 100:
+                assert on_robot[robot_px].mean() > 0.9
     assert any_contact
 
 

@@ -44,10 +44,12 @@ def run(args: argparse.Namespace) -> int:
     frames = []
     if args.data:
         from dreamup3d_perception.data import scene_files, view_frame
+        from workcell.datasets.loader import ROBOT_KEYS
 
         for f in scene_files(args.data, args.split)[: args.scenes]:
-            with np.load(f, allow_pickle=False) as z:
-                fr = view_frame({k: z[k] for k in ("rgb", "depth", "K", "T_world_camera")}, 0)
+            with np.load(f, allow_pickle=False) as z:  # the robot's joint state too, where the file records it
+                keys = ("rgb", "depth", "K", "T_world_camera", *ROBOT_KEYS)
+                fr = view_frame({k: z[k] for k in keys if k in z.files}, 0)
             frames += [fr] * max(1, args.frames // args.scenes)
     else:
         from sim_bridge.core import CameraConfig, SimConfig, Workcell

@@ -23,7 +23,7 @@ from tqdm import tqdm
 from dreamup3d_perception.config import DreamUp3DConfig, PreprocessConfig
 from dreamup3d_perception.model import Batch, Views
 from dreamup3d_perception.preprocess import camera_model, frame_points, in_workspace, prepare_input, to_table
-from dreamup3d_perception.robot_filter import RobotState
+from workcell.datasets.loader import ROBOT_KEYS, robot_from_sample
 from workcell.errors import DatasetError, InputError
 from workcell.records import RGBDFrame
 
@@ -41,22 +41,12 @@ def scene_files(root: str | Path, split: str) -> list[Path]:
     return files
 
 
-ROBOT_KEYS = ("joint_positions", "T_world_base")  # the robot's own state, where a scene file records it
-
-
-def robot_state(scene: dict, v: int) -> RobotState | None:
-    """The robot's joint state at view v ((J,) or (V, J) joint_positions) and its base pose, if the scene has them."""
-    if not all(k in scene for k in ROBOT_KEYS):
-        return None
-    q, T = np.asarray(scene["joint_positions"]), np.asarray(scene["T_world_base"])
-    return RobotState(q[v] if q.ndim == 2 else q, T[v] if T.ndim == 3 else T)
-
-
 def view_frame(scene: dict, v: int) -> RGBDFrame:
     rgb, depth = scene["rgb"][v], scene["depth"][v].astype(np.float32)
     K = scene["K"][v] if np.asarray(scene["K"]).ndim == 3 else scene["K"]
     T = scene["T_world_camera"][v] if np.asarray(scene["T_world_camera"]).ndim == 3 else scene["T_world_camera"]
-    return RGBDFrame(rgb=rgb, depth=depth, camera=camera_model(K, rgb.shape[1], rgb.shape[0]), T_world_camera=T)
+    cam = camera_model(K, rgb.shape[1], rgb.shape[0])
+    return RGBDFrame(rgb=rgb, depth=depth, camera=cam, T_world_camera=T, robot=robot_from_sample(scene, v))
 
 
 def _scene_entry(
@@ -69,7 +59,7 @@ def _scene_entry(
     for v in range(V):
         fr = view_frame(scene, v)
         try:
-            mi = prepare_input(fr, cfg, rng, stride=stride, robot=robot_state(scene, v))
+            mi = prepare_input(fr, cfg, rng, stride=stride, robot=fr.robot)
         except InputError:
             mi = None
         inputs.append(mi)

@@ -105,13 +105,14 @@ class DreamUp3DPipeline:
     # -------------------------------------------------------------- main
     def process(self, frame: RGBDFrame, robot: RobotState | None = None) -> SceneEstimate:
         """One frame -> SceneEstimate. robot: the robot's joint state and base pose at the frame (from
-        /joint_states and TF), so that the points on its links are not taken for objects (clutter presets)."""
+        /joint_states and TF; ``frame.robot`` where None), so that the points on its links are not taken for
+        objects (the presets with a ``robot_margin_m``)."""
         torch.set_num_threads(self.cfg.threads)
         t0 = time.perf_counter()
         validate_frame(frame)
         pcfg = self.model.cfg.preprocess
         rng = np.random.default_rng(self.cfg.seed)
-        mi = prepare_input(frame, pcfg, rng, robot=robot)
+        mi = prepare_input(frame, pcfg, rng, robot=robot if robot is not None else frame.robot)
         timings = {"preprocess": time.perf_counter() - t0}
         H, W = frame.depth.shape
         mask = np.zeros((H, W), np.uint16)

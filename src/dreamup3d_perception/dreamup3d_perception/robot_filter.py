@@ -21,16 +21,11 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from workcell.errors import InputError
+from workcell.records import RobotState
+
+__all__ = ["PANDA_JOINTS", "RobotModel", "RobotState", "panda"]
 
 PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8)) + ("panda_finger_joint1", "panda_finger_joint2")
-
-
-@dataclass(frozen=True)
-class RobotState:
-    """The robot's joint positions (in ``RobotModel.joint_names`` order) and its base pose in ``world`` (4, 4)."""
-
-    joint_positions: np.ndarray
-    T_world_base: np.ndarray
 
 
 def _origin(el: ET.Element | None) -> np.ndarray:

@@ -85,12 +85,26 @@ class CameraModel:
 
 
 @dataclass(frozen=True)
+class RobotState:
+    """What the robot knows of itself at a frame's time: its proprioception, not ground truth.
+
+    joint_positions: (9,) panda_joint1..7, panda_finger_joint1..2 (``/joint_states`` on the live robot).
+    T_world_base: (4, 4) the base's pose, panda_link0 in ``world`` (its static TF).
+    """
+
+    joint_positions: np.ndarray
+    T_world_base: np.ndarray
+
+
+@dataclass(frozen=True)
 class RGBDFrame:
     """One aligned RGB-D frame.
 
     rgb: (H, W, 3) uint8. depth: (H, W) float32 metres, 0 = no return.
     T_world_camera: (4, 4) optical frame -> world, or None if unknown.
     stamp_ns: the input stamp (nanoseconds), copied to every output.
+    robot: the robot's joint state and base pose at the frame, where known (a scene file that records them,
+    or /joint_states and TF on the live topic), so that perception can leave out the robot's own points.
     """
 
     rgb: np.ndarray
@@ -98,6 +112,7 @@ class RGBDFrame:
     camera: CameraModel
     T_world_camera: np.ndarray | None
     stamp_ns: int = 0
+    robot: RobotState | None = None
 
 
 @dataclass(frozen=True)

@@ -15,9 +15,11 @@ The cameras are the tabletop's four views as a RealSense D435 on a workcell moun
 noise model of the simulator applies.
 
 The files hold the tabletop keys (``workcell.datasets.format.KEYS['tabletop']``; robot pixels are 0 in
-``mask`` and True in ``robot_mask``) and two more: ``contacts`` (n, n) bool, the object pairs in
-contact after settling, and ``on_table`` (n,) bool, the objects that touch the table (the others rest
-on objects only).
+``mask`` and True in ``robot_mask``) and four more: ``contacts`` (n, n) bool, the object pairs in
+contact after settling; ``on_table`` (n,) bool, the objects that touch the table (the others rest
+on objects only); and the robot's own state, ``joint_positions`` (9,) and ``T_world_base`` (4, 4), which
+is what the live robot publishes on /joint_states and /tf_static (proprioception, so perception may
+read it, unlike the masks and poses).
 """
 
 from __future__ import annotations
@@ -591,5 +593,10 @@ def make_clutter(wc: ClutterWorkcell, seed: int, cfg: ClutterConfig, object_set:
         ]
     )
     out["contacts"], out["on_table"] = _contacts(wc)
+    # the robot's proprioception (its /joint_states and static TF on the live topic), which perception may read
+    out["joint_positions"] = wc.robot.joint_positions().astype(np.float64)
+    T_world_base = np.eye(4)
+    T_world_base[:3, 3] = wc.robot.base_position
+    out["T_world_base"] = T_world_base
     out["seed"] = np.int64(seed)
     return out

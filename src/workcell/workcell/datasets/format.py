@@ -89,6 +89,8 @@ KEYS["clutter"] = {
     **KEYS["tabletop"],
     "contacts": "(n, n) bool object pairs in contact after settling",
     "on_table": "(n,) bool objects touching the table (the others rest on objects only)",
+    "joint_positions": "(9,) float64 the robot's joints (panda_joint1..7, fingers), as on /joint_states",
+    "T_world_base": "(4, 4) float64 the robot's base, panda_link0 in world, as on /tf_static",
 }
 # pairs: two tabletop scenes of the same objects in new places; keys of tabletop prefixed a_ / b_
 KEYS["pairs"] = {

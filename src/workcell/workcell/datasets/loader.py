@@ -22,7 +22,7 @@ import numpy as np
 
 from workcell.datasets.format import DONE_MARKER, KEYS, PREFIX, read_meta
 from workcell.errors import DatasetError
-from workcell.records import CameraModel, ObjectState, Pose, RGBDFrame, Symmetry
+from workcell.records import CameraModel, ObjectState, Pose, RGBDFrame, RobotState, Symmetry
 
 
 def read_sample(path: Path, kind: str | None = None) -> dict[str, Any]:
@@ -118,8 +118,25 @@ def frame_from_sample(sample: dict[str, Any], view: int = 0, t: int | None = Non
         K, T = K[view], T[view]
     H, W = depth.shape
     return RGBDFrame(
-        rgb=rgb, depth=depth.astype(np.float32), camera=camera_from_K(K, W, H), T_world_camera=T, stamp_ns=stamp
+        rgb=rgb,
+        depth=depth.astype(np.float32),
+        camera=camera_from_K(K, W, H),
+        T_world_camera=T,
+        stamp_ns=stamp,
+        robot=robot_from_sample(sample, view if t is None else t),
     )
+
+
+ROBOT_KEYS = ("joint_positions", "T_world_base")  # the robot's own state, where a scene file records it
+
+
+def robot_from_sample(sample: dict[str, Any], i: int = 0) -> RobotState | None:
+    """The robot's joint state and base pose of a scene (or of its view / frame ``i`` where the file keeps one
+    per view or frame: (V, J) joint_positions, (V, 4, 4) T_world_base), or None where the file records none."""
+    if not all(k in sample for k in ROBOT_KEYS):
+        return None
+    q, T = np.asarray(sample["joint_positions"], float), np.asarray(sample["T_world_base"], float)
+    return RobotState(q[i] if q.ndim == 2 else q, T[i] if T.ndim == 3 else T)
 
 
 def objects_from_sample(sample: dict[str, Any], t: int | None = None, prefix: str = "") -> list[ObjectState]:
