@@ -54,3 +54,47 @@ def test_action_send_prints_feedback_and_result() -> None:
     assert goals and goals[0].object_id == "mug" and goals[0].place_pose.position.x == pytest.approx(0.1)
     assert "goal accepted" in out and "phase: 'grasp'" in out
     assert "result (succeeded):" in out and "message: 'placed mug'" in out and "position_error: 0.004" in out
+
+
+SERVER_THAT_NEVER_FINISHES = """
+import time, rclpy
+from rclpy.action import ActionServer
+from workcell_msgs.action import PickPlace
+rclpy.init()
+node = rclpy.create_node("stuck_pick_place")
+def execute(handle):
+    print("executing", flush=True)
+    while True:
+        time.sleep(1.0)
+ActionServer(node, PickPlace, "/actiontest/stuck_pick_place", execute)
+rclpy.spin(node)
+"""
+
+
+@pytest.mark.ros
+def test_action_send_fails_when_its_server_dies_mid_goal() -> None:
+    """The server is SIGKILLed after accepting the goal: the command says so and exits 1, long before its
+    --timeout, instead of waiting for a result that never comes."""
+    import sys
+
+    server = subprocess.Popen([sys.executable, "-c", SERVER_THAT_NEVER_FINISHES], env=ros_environment(),
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    cli = None
+    try:
+        cli = subprocess.Popen(
+            [workcell_executable(), "action", "send", "/actiontest/stuck_pick_place", "workcell_msgs/action/PickPlace",
+             "{object_id: mug}", "--wait", "60", "--timeout", "600"],
+            env=ros_environment(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        assert server.stdout is not None
+        line = server.stdout.readline()  # blocks until the goal runs
+        assert "executing" in line, line
+        server.kill()
+        out, err = cli.communicate(timeout=120)  # a guard against a hang, not a timing bar
+    finally:
+        server.kill()
+        if cli is not None and cli.poll() is None:
+            cli.kill()
+    assert cli.returncode == 1, out + err
+    assert "goal accepted" in out
+    assert "went away during the goal" in err

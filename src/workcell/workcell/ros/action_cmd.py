@@ -49,6 +49,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=300.0, help="send: seconds to wait for the result (default 300)")
 
 
+def _wait_for_result(rclpy, node, client, future, timeout_s: float) -> bool:  # noqa: ANN001
+    """Spin until the result comes or ``timeout_s`` passes; False as soon as the action server has left the graph
+    for two polls in a row (a server that dies mid-goal never sends its result)."""
+    deadline = time.monotonic() + timeout_s
+    gone = 0
+    while not future.done() and time.monotonic() < deadline:
+        rclpy.spin_until_future_complete(node, future, timeout_sec=min(0.5, max(deadline - time.monotonic(), 0.0)))
+        if future.done():
+            break
+        gone = 0 if client.server_is_ready() else gone + 1
+        if gone >= 2:
+            return False
+    return True
+
+
 def run(args: argparse.Namespace) -> int:
     from rclpy.executors import ExternalShutdownException
 
@@ -100,7 +115,9 @@ def run(args: argparse.Namespace) -> int:
         print("goal accepted", flush=True)
         result_future = handle.get_result_async()
         try:
-            rclpy.spin_until_future_complete(node, result_future, timeout_sec=args.timeout)
+            if not _wait_for_result(rclpy, node, client, result_future, args.timeout):
+                print(f"workcell action: the server of {name} went away during the goal", file=sys.stderr)
+                return 1
         except (KeyboardInterrupt, ExternalShutdownException):
             cancel = handle.cancel_goal_async()
             if rclpy.ok():
