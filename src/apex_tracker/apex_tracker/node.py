@@ -123,8 +123,9 @@ class ApexNode(ManagedPerceptionNode):
         forward = declare_ranged(
             self,
             "time_jump_s",
-            1.0,
-            "reset tracks when the stamp jumps forward by more than this (s); see time_jump_back_s for steps back",
+            5.0,
+            "reset tracks when the stamp jumps forward by more than this (s; above the gap between two processed "
+            "frames on a loaded machine); see time_jump_back_s for steps back",
             0.001,
             3600.0,
         )
