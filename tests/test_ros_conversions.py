@@ -162,6 +162,41 @@ def test_pose_and_transform_round_trip() -> None:
         cv.msg_to_pose(bad)
 
 
+def test_joint_state_to_robot_state_reorders_and_refuses_incomplete_or_stale_states() -> None:
+    from sensor_msgs.msg import JointState
+
+    from dreamup3d_perception.robot_filter import PANDA_JOINTS
+    from workcell.constants import PANDA_JOINTS as CONTRACT_JOINTS
+
+    assert CONTRACT_JOINTS == PANDA_JOINTS  # the conversion's order is the self-filter's
+    T = np.eye(4)
+    T[:3, 3] = [-0.55, 0.0, 0.0]
+    value = {n: 0.1 * (k + 1) for k, n in enumerate(PANDA_JOINTS)}  # panda_joint1 0.1 ... panda_finger_joint2 0.9
+    listed = ["panda_finger_joint2", "extra_joint", *reversed(PANDA_JOINTS[:-1])]  # any order, a joint more
+
+    def msg(names, stamp=1_000_000_000):
+        m = JointState(header=cv.make_header("", stamp), name=list(names),
+                       position=[value.get(n, 7.0) for n in names])
+        return deserialize_message(serialize_message(m), JointState)
+
+    state = cv.joint_state_to_robot_state(msg(listed), T)
+    np.testing.assert_allclose(state.joint_positions, 0.1 * np.arange(1, 10))
+    np.testing.assert_array_equal(state.T_world_base, T)
+    assert state.joint_positions.shape == (9,)
+    # within the tolerance of the frame's stamp (either side) it is the frame's state; further away it is not
+    for dt, usable in ((-100_000_000, True), (99_000_000, True), (101_000_000, False), (-150_000_000, False)):
+        got = cv.joint_state_to_robot_state(msg(listed), T, stamp_ns=1_000_000_000 + dt, tolerance_ns=100_000_000)
+        assert (got is not None) == usable, dt
+    # a joint missing (the gripper on a topic of its own), or positions that do not match the names
+    assert cv.joint_state_to_robot_state(msg(PANDA_JOINTS[:7]), T) is None
+    short = msg(PANDA_JOINTS)
+    short.position = list(short.position)[:8]
+    assert cv.joint_state_to_robot_state(short, T) is None
+    nan = msg(PANDA_JOINTS)
+    nan.position = [float("nan")] + list(nan.position)[1:]
+    assert cv.joint_state_to_robot_state(nan, T) is None
+
+
 def test_detections_latents_markers_tf() -> None:
     from vision_msgs.msg import Detection3DArray
 

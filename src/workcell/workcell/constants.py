@@ -25,6 +25,8 @@ TOPIC_DEPTH_INFO = "/camera/camera/aligned_depth_to_color/camera_info"
 # node) read TOPIC_COLOR_INFO, which a colour stream always has.
 TOPIC_RGBD_INFO = TOPIC_DEPTH_INFO
 TOPIC_JOINT_STATES = "/joint_states"
+# the joints of RobotState.joint_positions, in its order (a /joint_states message may list them in any order)
+PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8)) + ("panda_finger_joint1", "panda_finger_joint2")
 
 # --- TF -------------------------------------------------------------------------------
 TOPIC_TF = "/tf"

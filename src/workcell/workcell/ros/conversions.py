@@ -19,7 +19,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Quaternion, Transform, TransformStamped, Vector3
 from geometry_msgs.msg import Pose as PoseMsg
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import ColorRGBA, Header
 from tf2_msgs.msg import TFMessage
 from vision_msgs.msg import (
@@ -37,10 +37,10 @@ from vision_msgs.msg import (
 from visualization_msgs.msg import Marker, MarkerArray
 from workcell_msgs.msg import ObjectLatents
 
-from workcell.constants import DEPTH_UNIT_M, ENCODING_MASK, OBJECT_FRAME_PREFIX
+from workcell.constants import DEPTH_UNIT_M, ENCODING_MASK, OBJECT_FRAME_PREFIX, PANDA_JOINTS
 from workcell.errors import CameraInfoError, InputError
 from workcell.geometry import matrix_to_quaternion, quaternion_to_matrix
-from workcell.records import CameraModel, ObjectEstimate, Pose, RGBDFrame, SceneEstimate
+from workcell.records import CameraModel, ObjectEstimate, Pose, RGBDFrame, RobotState, SceneEstimate
 
 NS_PER_S = 1_000_000_000
 
@@ -312,6 +312,38 @@ def matrix_to_transform_stamped(T: np.ndarray, parent_frame: str, child_frame: s
 def transform_stamped_to_matrix(msg: TransformStamped) -> np.ndarray:
     """TransformStamped -> T_parent_child (4x4)."""
     return transform_to_matrix(msg.transform)
+
+
+# --- joint states -------------------------------------------------------------------------
+
+
+def joint_state_to_robot_state(
+    msg: JointState,
+    T_world_base: np.ndarray,
+    stamp_ns: int | None = None,
+    tolerance_ns: int = 0,
+    joint_names: Sequence[str] = PANDA_JOINTS,
+) -> RobotState | None:
+    """sensor_msgs/JointState + the base's pose (panda_link0 in world, (4, 4)) -> RobotState, the positions in
+    ``joint_names`` order (RobotState's: panda_joint1..7, panda_finger_joint1..2; the message may list its joints
+    in any order and more of them).
+
+    None where the message does not give the robot's state at ``stamp_ns``: a joint of ``joint_names`` missing or
+    without a finite position, or a stamp more than ``tolerance_ns`` away (not checked when ``stamp_ns`` is None).
+    """
+    if stamp_ns is not None and abs(stamp_to_ns(msg.header.stamp) - int(stamp_ns)) > tolerance_ns:
+        return None
+    names, positions = list(msg.name), list(msg.position)
+    if len(positions) != len(names):
+        return None
+    index = {n: i for i, n in enumerate(names)}
+    if any(n not in index for n in joint_names):
+        return None
+    q = np.array([positions[index[n]] for n in joint_names], dtype=float)
+    T = np.asarray(T_world_base, dtype=float)
+    if not np.all(np.isfinite(q)) or T.shape != (4, 4):
+        return None
+    return RobotState(joint_positions=q, T_world_base=T.copy())
 
 
 # --- detections ---------------------------------------------------------------------------
