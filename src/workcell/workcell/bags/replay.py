@@ -102,7 +102,9 @@ class ReplayReport:
         skipped = ", ".join(f"{n} {why}" for why, n in self.skipped.items()) or "none"
         outs = ", ".join(f"{t}: {n}" for t, n in sorted(self.outputs.items()))
         notes = "".join(f"; {n} {why}" for why, n in self.notes.items())
-        return f"{self.frames} frames processed (skipped: {skipped}); copied {self.copied} messages; wrote {outs}{notes}"
+        return (
+            f"{self.frames} frames processed (skipped: {skipped}); copied {self.copied} messages; wrote {outs}{notes}"
+        )
 
 
 def seed_everything(seed: int) -> None:
@@ -116,8 +118,11 @@ def seed_everything(seed: int) -> None:
 
 def output_topics(ns: str, apex: bool) -> dict[str, tuple[str, dict]]:
     """Output topic -> (type, QoS profile dict) for a namespace."""
-    det = (TOPIC_APEX_DETECTIONS, "vision_msgs/msg/Detection2DArray") if apex else (
-        TOPIC_PERCEPTION_OBJECTS, "vision_msgs/msg/Detection3DArray")
+    det = (
+        (TOPIC_APEX_DETECTIONS, "vision_msgs/msg/Detection2DArray")
+        if apex
+        else (TOPIC_PERCEPTION_OBJECTS, "vision_msgs/msg/Detection3DArray")
+    )
     if ns not in (NS_APEX, NS_PERCEPTION):
         det = (ns_topic(ns, "detections" if apex else "objects"), det[1])
     return {
@@ -154,11 +159,16 @@ def replay(bag_path: str | os.PathLike[str], config: ReplayConfig) -> ReplayRepo
         seed_everything(config.seed)  # again: building the pipeline may have drawn numbers
         pipeline.reset()
         wcfg = BagWriterConfig(overwrite=config.overwrite, chunk_size=4 * 1024 * 1024, flush_interval_s=1e9)
-        assembler = FrameAssembler(FrameConfig(
-            color_topic=config.color_topic, depth_topic=config.depth_topic, info_topic=config.info_topic,
-            world_frame=config.world_frame, max_stamp_skew_ns=config.max_stamp_skew_ns,
-            tf_tolerance_ns=config.tf_tolerance_ns,
-        ))
+        assembler = FrameAssembler(
+            FrameConfig(
+                color_topic=config.color_topic,
+                depth_topic=config.depth_topic,
+                info_topic=config.info_topic,
+                world_frame=config.world_frame,
+                max_stamp_skew_ns=config.max_stamp_skew_ns,
+                tf_tolerance_ns=config.tf_tolerance_ns,
+            )
+        )
         assembler.preload_static(bag)
         inputs = set(assembler.topics)
         with BagWriter(config.output, wcfg) as out:
@@ -167,7 +177,11 @@ def replay(bag_path: str | os.PathLike[str], config: ReplayConfig) -> ReplayRepo
                     continue
                 out.add_topic(
                     TopicInfo(
-                        t.name, t.type, t.offered_qos_profiles, t.serialization_format, t.type_description_hash,
+                        t.name,
+                        t.type,
+                        t.offered_qos_profiles,
+                        t.serialization_format,
+                        t.type_description_hash,
                         MessageDefinition(t.type, t.schema_encoding, t.schema_text) if t.schema_text else None,
                     )
                 )
@@ -203,8 +217,11 @@ def replay(bag_path: str | os.PathLike[str], config: ReplayConfig) -> ReplayRepo
                 emit(
                     ns_topic(ns, REL_LABEL_INFO),
                     # the names the live nodes publish: object_<id> (dreamup3d), track_<id> (apex)
-                    conv.label_info({o.mask_id: f"{'track' if apex else 'object'}_{o.id}" for o in scene.objects},
-                                    stamp, header.frame_id),
+                    conv.label_info(
+                        {o.mask_id: f"{'track' if apex else 'object'}_{o.id}" for o in scene.objects},
+                        stamp,
+                        header.frame_id,
+                    ),
                     log_ns,
                 )
                 tfm = conv.scene_to_tf(scene, parent, stamp)
@@ -227,8 +244,9 @@ def replay(bag_path: str | os.PathLike[str], config: ReplayConfig) -> ReplayRepo
                 for item in assembler.add(m):
                     process(item)
     report.skipped.update(assembler.skipped)
-    report.notes.update({k.replace("(T_world_camera = None)", "(outputs in the camera frame)"): v
-                         for k, v in assembler.notes.items()})
+    report.notes.update(
+        {k.replace("(T_world_camera = None)", "(outputs in the camera frame)"): v for k, v in assembler.notes.items()}
+    )
     if report.frames == 0:
         why = "; ".join(f"{n} {k}" for k, n in report.skipped.items()) or "no colour/depth pairs"
         shutil.rmtree(config.output, ignore_errors=True)
