@@ -47,16 +47,21 @@ WORKCELL = str(Path(sys.executable).parent / "workcell")
 
 def write_synthetic_bag(path: Path, n_frames: int, cfg: SyntheticConfig = SMALL,
                         wcfg: BagWriterConfig | None = None,
-                        tf_static_after: int = 0) -> list[tuple[str, int, object, bytes]]:
+                        tf_static_after: int = 0,
+                        extra: dict[str, tuple[str, dict, list[tuple[int, object]]]] | None = None,
+                        ) -> list[tuple[str, int, object, bytes]]:
     """A bag like a recorded camera session; returns [(topic, log_time, msg, cdr)] in write order.
 
     (The CDR bytes are kept: rclpy leaves padding uninitialised, so serialising the same
     message again need not give the same bytes.) ``tf_static_after``: log /tf_static after that
-    many frames (a recorder that discovered the latched publisher late)."""
+    many frames (a recorder that discovered the latched publisher late). ``extra``: more topics,
+    {topic: (type, QoS profile dict, [(log time, message)])}, written after the frames."""
     written = []
     with BagWriter(path, wcfg) as bag:
         for topic, type_name in TYPES.items():
             qos = latched_qos_dict() if topic == TOPIC_TF_STATIC else sensor_qos_dict()
+            bag.add_topic(TopicInfo(topic, type_name, [qos]))
+        for topic, (type_name, qos, _) in (extra or {}).items():
             bag.add_topic(TopicInfo(topic, type_name, [qos]))
         tf = static_tf(cfg)
         data = serialize_message(tf)
@@ -66,6 +71,11 @@ def write_synthetic_bag(path: Path, n_frames: int, cfg: SyntheticConfig = SMALL,
         for i in range(n_frames):
             for k, (topic, msg) in enumerate(frame_messages(cfg, i).items()):
                 t = stamp_ns(cfg, i) + 1_000_000 + k * 1000  # received a little after the stamp
+                data = serialize_message(msg)
+                bag.write(topic, data, t)
+                written.append((topic, t, msg, data))
+        for topic, (_, _, messages) in (extra or {}).items():
+            for t, msg in messages:
                 data = serialize_message(msg)
                 bag.write(topic, data, t)
                 written.append((topic, t, msg, data))
@@ -365,6 +375,73 @@ def test_replay_is_deterministic_and_follows_the_contract(tmp_path: Path) -> Non
         labels = np.unique(pred[gt_mask == k])
         assert labels.size == 1 and labels[0] != 0
         assert np.array_equal(pred == labels[0], gt_mask == k)
+
+
+def test_replay_gives_each_frame_the_joint_state_nearest_its_stamp(tmp_path: Path) -> None:
+    """A bag with /joint_states and world <- panda_link0 on /tf_static: a frame with a complete joint state
+    within the tolerance of its stamp carries the robot's state (positions in RobotState's joint order, the
+    base's pose), as the node gives it; the others are processed without one and counted."""
+    from collections import Counter
+
+    from sensor_msgs.msg import JointState
+    from tf2_msgs.msg import TFMessage
+
+    from workcell.bags.frames import FrameAssembler, iter_rgbd_frames
+    from workcell.bags.reader import BagReader
+    from workcell.bags.replay import (
+        NO_JOINT_STATE,
+        NO_ROBOT_BASE,
+        WITH_ROBOT,
+        JointStates,
+        ReplayConfig,
+        replay,
+        robot_state_of,
+    )
+    from workcell.constants import FRAME_ROBOT_BASE, FRAME_WORLD, PANDA_JOINTS, TOPIC_JOINT_STATES
+    from workcell.ros.conversions import make_header, matrix_to_transform_stamped
+    from workcell.ros.tf_buffer import TfBuffer
+
+    T_base = np.eye(4)
+    T_base[:3, 3] = [-0.55, 0.1, 0.0]
+    value = {n: 0.1 * (k + 1) for k, n in enumerate(PANDA_JOINTS)}
+
+    listed = tuple(reversed(PANDA_JOINTS))  # a driver may list the joints in any order
+
+    def joints(stamp: int, names: tuple[str, ...] = listed) -> JointState:
+        return JointState(header=make_header("", stamp), name=list(names), position=[value[n] for n in names])
+
+    ms = 1_000_000
+    # frames 0 and 1: a joint state 5 ms after them; frame 2: none within 10 ms (frame 1's is 28 ms away at 30 Hz);
+    # frame 3: one at its stamp that lacks a finger joint. Logged after the frames, as a late recorder might.
+    states = [joints(stamp_ns(SMALL, i) + 5 * ms) for i in (0, 1)] + [joints(stamp_ns(SMALL, 3), PANDA_JOINTS[:8])]
+    base = TFMessage(transforms=[matrix_to_transform_stamped(T_base, FRAME_WORLD, FRAME_ROBOT_BASE, SMALL.start_ns)])
+    end = stamp_ns(SMALL, 4)
+    bag = tmp_path / "bag"
+    write_synthetic_bag(bag, 4, extra={
+        TOPIC_JOINT_STATES: ("sensor_msgs/msg/JointState", make_qos("reliable", "volatile", "keep_last", 10),
+                             [(end + k, m) for k, m in enumerate(states)]),
+        TOPIC_TF_STATIC: ("tf2_msgs/msg/TFMessage", latched_qos_dict(), [(end + 10, base)]),
+    })
+    cfg = ReplayConfig(pipeline="depth_threshold", output=str(tmp_path / "out"), joint_state_tolerance_ns=10 * ms,
+                       progress=False)
+    report = replay(bag, cfg)
+    assert report.frames == 4 and report.notes[WITH_ROBOT] == 2 and report.notes[NO_JOINT_STATE] == 2, report.notes
+    assert f"2 {WITH_ROBOT}" in report.summary()
+
+    frames = list(iter_rgbd_frames(bag))
+    assembler = FrameAssembler()
+    with BagReader(bag) as reader:
+        assembler.preload_static(reader)
+        states_of_bag = JointStates(reader)
+    assert len(states_of_bag) == 3
+    notes: Counter = Counter()
+    robot = robot_state_of(frames[1], states_of_bag, assembler.tf, cfg, notes)
+    np.testing.assert_allclose(robot.joint_positions, 0.1 * np.arange(1, 10))
+    np.testing.assert_allclose(robot.T_world_base, T_base, atol=1e-12)
+    assert robot_state_of(frames[2], states_of_bag, assembler.tf, cfg, notes) is None
+    assert robot_state_of(frames[3], states_of_bag, assembler.tf, cfg, notes) is None
+    assert robot_state_of(frames[0], states_of_bag, TfBuffer(), cfg, notes) is None  # no base on TF
+    assert notes == Counter({WITH_ROBOT: 1, NO_JOINT_STATE: 2, NO_ROBOT_BASE: 1})
 
 
 def test_reader_opens_a_bag_written_by_rosbags(tmp_path: Path) -> None:

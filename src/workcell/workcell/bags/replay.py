@@ -14,6 +14,11 @@ log time:
   (Detection2DArray), ``<ns>/latents`` (ObjectLatents), ``<ns>/markers`` (MarkerArray),
   ``<ns>/label_info`` (LabelInfo, transient local), object frames ``object_<id>`` on /tf.
 
+Where the bag has /joint_states and the robot's base on TF (``world`` <- panda_link0), each frame carries the
+robot's state (``frame.robot``: the joint state nearest its stamp, within ``joint_state_tolerance_ns``), as the
+node gives it, so that a pipeline with a self-filter leaves the robot's own points out; frames with and without
+one are counted in the report's notes.
+
 Messages already in the input on the output topics (other than /tf) are not copied: the
 replay replaces them. Deterministic: numpy, random (and torch where loaded) are seeded
 and the pipeline is reset first, so the same bag and seed give byte-identical messages.
@@ -22,12 +27,13 @@ rclpy is used only for (de)serialisation; nothing is published.
 
 from __future__ import annotations
 
+import bisect
 import os
 import random
 import shutil
 import sys
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -39,6 +45,7 @@ from workcell.bags.qos_yaml import latched_qos_dict, make_qos, sensor_qos_dict
 from workcell.bags.reader import BagReader
 from workcell.bags.writer import BagWriter, BagWriterConfig, TopicInfo
 from workcell.constants import (
+    FRAME_ROBOT_BASE,
     FRAME_WORLD,
     NS_APEX,
     NS_PERCEPTION,
@@ -49,12 +56,14 @@ from workcell.constants import (
     TOPIC_APEX_DETECTIONS,
     TOPIC_COLOR_IMAGE,
     TOPIC_DEPTH_IMAGE,
+    TOPIC_JOINT_STATES,
     TOPIC_PERCEPTION_OBJECTS,
     TOPIC_RGBD_INFO,
     TOPIC_TF,
     ns_topic,
 )
 from workcell.errors import BagError, InputError
+from workcell.records import RGBDFrame, RobotState
 
 NAMESPACES = {"apex": NS_APEX}  # every other pipeline publishes under /perception
 
@@ -80,6 +89,9 @@ class ReplayConfig:
     """Colour and depth must carry the same stamp (the contract); raise for other bags."""
     tf_tolerance_ns: int = 100_000_000
     """Nearest /tf transform within this of the frame's stamp."""
+    joint_state_topic: str = TOPIC_JOINT_STATES
+    joint_state_tolerance_ns: int = 100_000_000
+    """Nearest joint state within this of the frame's stamp (the node's ``joint_state_tolerance_s``)."""
     max_frames: int = 0
     """Stop after this many frames (0: all)."""
     overwrite: bool = False
@@ -114,6 +126,69 @@ def seed_everything(seed: int) -> None:
         import torch
 
         torch.manual_seed(seed)
+
+
+WITH_ROBOT = "frames with the robot's joint state"
+NO_JOINT_STATE = "frames without a usable joint state (no self-filter)"
+NO_ROBOT_BASE = f"frames without the robot's base on TF (world <- {FRAME_ROBOT_BASE}; no self-filter)"
+
+
+class JointStates:
+    """A bag's joint states by stamp, kept serialised (a long recording stays small); decoded when asked for."""
+
+    def __init__(self, bag: BagReader, topic: str = TOPIC_JOINT_STATES) -> None:
+        from rclpy.serialization import deserialize_message
+        from sensor_msgs.msg import JointState
+
+        from workcell.ros.conversions import stamp_to_ns
+
+        self._type = JointState
+        self.undecodable = 0
+        pairs: list[tuple[int, bytes]] = []
+        if topic in bag.topics:
+            for m in bag.messages([topic]):
+                try:
+                    pairs.append((stamp_to_ns(deserialize_message(m.data, JointState).header.stamp), m.data))
+                except (ValueError, TypeError, RuntimeError):  # rclpy raises these on bad CDR
+                    self.undecodable += 1
+        pairs.sort(key=lambda p: p[0])
+        self.stamps = [t for t, _ in pairs]
+        self._data = [d for _, d in pairs]
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+    def nearest(self, stamp_ns: int):  # noqa: ANN201 - sensor_msgs/JointState or None
+        """The joint state whose stamp is nearest ``stamp_ns`` (None for a bag without any)."""
+        from rclpy.serialization import deserialize_message
+
+        if not self.stamps:
+            return None
+        i = bisect.bisect_left(self.stamps, stamp_ns)
+        best = min((j for j in (i - 1, i) if 0 <= j < len(self.stamps)), key=lambda j: abs(self.stamps[j] - stamp_ns))
+        return deserialize_message(self._data[best], self._type)
+
+
+def robot_state_of(
+    frame: RGBDFrame,
+    joints: JointStates,
+    tf,
+    config: ReplayConfig,
+    notes: Counter,  # noqa: ANN001 - TfBuffer
+) -> RobotState | None:
+    """The robot's state at ``frame``'s stamp from the bag's joint states and TF, or None (counted in ``notes``)."""
+    from workcell.ros.conversions import joint_state_to_robot_state
+    from workcell.ros.tf_buffer import TransformError
+
+    try:
+        T_wb = tf.lookup(config.world_frame, FRAME_ROBOT_BASE, frame.stamp_ns, config.tf_tolerance_ns)
+    except TransformError:
+        notes[NO_ROBOT_BASE] += 1
+        return None
+    msg = joints.nearest(frame.stamp_ns)
+    robot = joint_state_to_robot_state(msg, T_wb, frame.stamp_ns, config.joint_state_tolerance_ns)
+    notes[WITH_ROBOT if robot is not None else NO_JOINT_STATE] += 1
+    return robot
 
 
 def output_topics(ns: str, apex: bool) -> dict[str, tuple[str, dict]]:
@@ -170,6 +245,9 @@ def replay(bag_path: str | os.PathLike[str], config: ReplayConfig) -> ReplayRepo
             )
         )
         assembler.preload_static(bag)
+        joints = JointStates(bag, config.joint_state_topic)
+        if joints.undecodable:
+            report.notes[f"undecodable {config.joint_state_topic} messages (those ignored)"] += joints.undecodable
         inputs = set(assembler.topics)
         with BagWriter(config.output, wcfg) as out:
             for t in bag.topics.values():
@@ -199,6 +277,9 @@ def replay(bag_path: str | os.PathLike[str], config: ReplayConfig) -> ReplayRepo
             def process(item: AssembledFrame) -> None:
                 frame, header, log_ns = item.frame, item.color_header, item.log_time_ns
                 stamp = frame.stamp_ns
+                if len(joints):
+                    robot = robot_state_of(frame, joints, assembler.tf, config, report.notes)
+                    frame = replace(frame, robot=robot) if robot is not None else frame
                 try:
                     scene = pipeline.process(frame)
                 except InputError as exc:
