@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from collections.abc import Callable
 
 import numpy as np
@@ -28,6 +28,7 @@ from workcell.ros.conversions import detection3d_array_to_objects, image_to_mask
 from workcell.ros.qos import reliable_qos, sensor_qos
 
 FRAME_BUFFER = 48  # camera frames kept by stamp (640x480: about 60 MB with the ground-truth masks)
+HISTORY = 64  # planner outputs kept per topic (its 640x480 masks: about 40 MB)
 
 
 class StackClient:
@@ -42,7 +43,8 @@ class StackClient:
         self.goal_cli = self.node.create_client(SetGoal, C.SERVICE_SET_GOAL)
         self.action = SafeActionClient(self.node, Rearrange, C.ACTION_REARRANGE)
         self.latest: dict[str, object] = {}
-        self.history: dict[str, list[tuple[float, object]]] = {}  # the planner's outputs, all of them
+        # the planner's outputs, the last HISTORY of each topic (an episode publishes a few tens; a soak runs for hours)
+        self.history: dict[str, deque[tuple[float, object]]] = {}
         # the last FRAME_BUFFER camera / ground-truth mask messages by header stamp (about 3-5 s):
         # figures show the very frame a perception output was computed from
         self.frames: dict[str, OrderedDict[int, object]] = {C.TOPIC_COLOR_IMAGE: OrderedDict(),
@@ -63,7 +65,7 @@ class StackClient:
         with self._lock:
             self.latest[topic] = (time.monotonic(), msg)
             if topic.startswith("/rearrange_planner/"):
-                self.history.setdefault(topic, []).append((time.monotonic(), msg))
+                self.history.setdefault(topic, deque(maxlen=HISTORY)).append((time.monotonic(), msg))
             buf = self.frames.get(topic)
             if buf is not None:
                 buf[stamp_to_ns(msg.header.stamp)] = msg  # type: ignore[attr-defined]

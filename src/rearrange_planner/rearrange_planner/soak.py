@@ -114,6 +114,7 @@ class _Watch:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
         from vision_msgs.msg import Detection2DArray, Detection3DArray
 
         from workcell import constants as C
@@ -121,7 +122,7 @@ class _Watch:
         from workcell.ros.qos import reliable_qos, sensor_qos
 
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("soak_watch", context=self.context)
         self.lock = threading.Lock()
         self.latency: dict[str, list[tuple[float, float]]] = {"dreamup3d": [], "apex": []}
@@ -271,16 +272,21 @@ def run(args: argparse.Namespace) -> int:
 
     watch = None
     t_start = time.monotonic()
+    # Ctrl-C / SIGTERM end the soak early, with its results up to then (rclpy's own handlers would only shut
+    # the contexts down and leave the sampling loop running)
+    interrupted = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: interrupted.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         import rclpy
+        from rclpy.signals import SignalHandlerOptions
 
-        rclpy.init()
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         watch = _Watch()
         driver = threading.Thread(target=_cycles, args=(stop, alive, cycles), daemon=True)
         driver.start()
         duration = args.minutes * 60.0
         bar = tqdm(total=int(duration), unit="s", desc="soak", disable=args.no_progress, file=sys.stderr)
-        while (elapsed := time.monotonic() - t_start) < duration:
+        while (elapsed := time.monotonic() - t_start) < duration and not interrupted.is_set():
             for name, h in handles.items():
                 if name in procs and procs[name].poll() is not None:
                     died.setdefault(name, {"at_s": elapsed, "exit_code": procs[name].returncode})
@@ -291,7 +297,7 @@ def run(args: argparse.Namespace) -> int:
                     pass
             bar.n = int(elapsed)
             bar.set_postfix(cycles=len(cycles), died=len(died))
-            time.sleep(args.sample_s)
+            interrupted.wait(args.sample_s)
         bar.close()
     finally:
         # what the logs hold up to here is the soak's; the shutdown that follows (SIGINT in mid-motion) is not
@@ -313,6 +319,8 @@ def run(args: argparse.Namespace) -> int:
 
         if rclpy.ok():
             rclpy.shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     total_s = t_stop - t_start  # the soak itself, without the shutdown after it
     window = min(GROWTH_WINDOW_S, total_s * 2 / 3)
     for c in cycles:
