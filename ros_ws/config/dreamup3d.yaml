@@ -16,6 +16,9 @@
     publish_tf: true
     threads: 1                         # torch threads for inference
     tf_timeout_s: 0.5                  # largest stamp gap of a usable world <- camera transform
+    self_filter: true                  # leave the robot's points out (checkpoints with preprocess.robot_margin_m > 0)
+    joint_state_topic: /joint_states
+    joint_state_tolerance_s: 0.1       # largest stamp gap of a frame's joint state
     autostart: true                    # configure + activate at start (false: a managed start, `workcell lifecycle set`)
     stale_after_s: 1.0                 # no RGB-D pair for this long = "stale input" (WARN on /diagnostics)
     time_jump_back_s: 0.0              # a frame stamp further back than this resets the object ids (a looped bag)

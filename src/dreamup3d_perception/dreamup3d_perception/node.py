@@ -6,6 +6,11 @@ activate subscribes and publishes, deactivate stops publishing and keeps the mod
 Subscribes (sensor QoS): colour image (rgb8), aligned depth (16UC1 mm), aligned-depth camera_info,
 /tf and /tf_static (world <- camera optical frame, own TF buffer: tf2_ros is not in the wheels).
 Colour and depth are paired by exact stamp; the latest camera_info is used (none yet = rejected frame).
+Self-filter (a checkpoint whose preset has ``preprocess.robot_margin_m`` > 0, and ``self_filter`` true): also
+subscribes /joint_states (reliable, depth 10); each frame takes the joint state nearest its stamp (within
+``joint_state_tolerance_s``) and world <- panda_link0 from TF as ``frame.robot``, so that the robot's own points are
+not input. A frame without a usable joint state (none yet, too far in time, a joint missing) is processed without
+it, counted as "frames without joint state" on /diagnostics and logged (at most every 10 s).
 Publishes: /perception/instance_mask (16UC1, header of the colour image), /perception/label_info
 (latched), /perception/objects (Detection3DArray, minimum-volume boxes in `world`, id = stable id),
 /perception/latents (ObjectLatents z_k), /perception/markers, /tf (object_<id>), /diagnostics (every state).
@@ -21,9 +26,11 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
+from dataclasses import replace
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 from vision_msgs.msg import Detection3DArray, LabelInfo
@@ -31,22 +38,27 @@ from visualization_msgs.msg import MarkerArray
 from workcell_msgs.msg import ObjectLatents
 
 from workcell.constants import (
+    FRAME_ROBOT_BASE,
     FRAME_WORLD,
     NS_PERCEPTION,
+    PANDA_JOINTS,
     REL_INSTANCE_MASK,
     REL_LABEL_INFO,
     REL_LATENTS,
     REL_MARKERS,
     TOPIC_COLOR_IMAGE,
     TOPIC_DEPTH_IMAGE,
+    TOPIC_JOINT_STATES,
     TOPIC_PERCEPTION_OBJECTS,
     TOPIC_RGBD_INFO,
     TOPIC_TF,
     ns_topic,
 )
 from workcell.errors import CameraInfoError, ConfigError, InputError, WorkcellError
+from workcell.records import RGBDFrame
 from workcell.ros.conversions import (
     camera_info_to_model,
+    joint_state_to_robot_state,
     label_info,
     mask_to_image,
     rgbd_from_msgs,
@@ -64,6 +76,8 @@ from workcell.ros.sync import StampSynchronizer
 from workcell.ros.tf_buffer import TfBuffer, TfListener
 
 MODES = ("dreamup3d", "obpose")
+JOINT_STATES_KEPT = 1000  # the newest /joint_states messages a frame's nearest one is taken from (1 s at 1 kHz)
+NO_JOINT_STATE = "frames without joint state"
 # parameters read by configure: changing them while configured is refused (cleanup, set, configure again)
 READ_ONLY = (
     "checkpoint",
@@ -78,6 +92,8 @@ READ_ONLY = (
     "input_reliable",
     "publish_tf",
     "threads",
+    "self_filter",
+    "joint_state_topic",
 )
 
 
@@ -120,10 +136,30 @@ class PerceptionNode(ManagedPerceptionNode):
         declare_ranged(
             self, "tf_timeout_s", 0.5, "largest stamp difference of a usable world <- camera transform (s)", 0.001, 60.0
         )
+        self.declare_parameter(
+            "self_filter",
+            True,
+            P(
+                description="leave the robot's own points out of the input, posed by /joint_states and "
+                "world <- panda_link0 (checkpoints whose preset has preprocess.robot_margin_m > 0)"
+            ),
+        )
+        self.declare_parameter("joint_state_topic", TOPIC_JOINT_STATES, P(description="the robot's joint states"))
+        declare_ranged(
+            self,
+            "joint_state_tolerance_s",
+            0.1,
+            "largest stamp difference of a frame's joint state (s); none closer = the frame without the self-filter",
+            0.001,
+            60.0,
+        )
         self.add_on_set_parameters_callback(self._on_params)
         self.info: CameraInfo | None = None
         self._sync_dropped = 0
         self.last_labels: tuple[int, ...] | None = None
+        self._joint_lock = threading.Lock()
+        self._joint_states: deque[tuple[int, JointState]] = deque(maxlen=JOINT_STATES_KEPT)  # (stamp ns, message)
+        self.self_filter = False
         self.start()
 
     def _on_params(self, params) -> SetParametersResult:  # noqa: ANN001
@@ -155,6 +191,16 @@ class PerceptionNode(ManagedPerceptionNode):
                 threads=int(gp("threads")),
             )
         self.stats.set_value("pipeline", mode)
+        margin = robot_margin_m(pipeline)
+        self.self_filter = bool(gp("self_filter")) and margin > 0
+        if self.self_filter:
+            self.stats.set_value("self filter", f"on (robot_margin_m {margin:g})")
+        else:
+            why = "self_filter is false" if margin > 0 else "the model's preset has no robot_margin_m"
+            self.stats.set_value("self filter", f"off ({why})")
+        self._with_joints = self._without_joints = 0
+        self.stats.set_value("frames with joint state", 0)
+        self.stats.set_value(NO_JOINT_STATE, 0)
         self.world = str(gp("world_frame"))
         ns = str(gp("namespace"))
         out_qos = sensor_qos()
@@ -193,12 +239,22 @@ class PerceptionNode(ManagedPerceptionNode):
         self.add_input(Image, color_topic, lambda m: self._on_msg(0, m), in_qos, hint)
         self.add_input(Image, depth_topic, lambda m: self._on_msg(1, m), in_qos, hint)
         self.add_input(CameraInfo, info_topic, self._on_info, in_qos, hint)
+        joints = ""
+        if self.self_filter:
+            joint_qos = reliable_qos(10)
+            self.add_input(JointState, str(gp("joint_state_topic")), self._on_joint_state, joint_qos)
+            joints = f", self-filter from {gp('joint_state_topic')} [{describe_qos(joint_qos)}]"
         self.last_labels = None  # label_info again for the first frame after activation
         self.worker.start()
         self.get_logger().info(
             f"dreamup3d_perception[{gp('mode')}]: {color_topic} + {depth_topic} "
-            f"[{describe_qos(in_qos)}] -> {self._ns}/*"
+            f"[{describe_qos(in_qos)}]{joints} -> {self._ns}/*"
         )
+
+    def _deactivate(self) -> None:
+        super()._deactivate()
+        with self._joint_lock:
+            self._joint_states.clear()
 
     def _cleanup(self) -> None:
         super()._cleanup()
@@ -225,6 +281,17 @@ class PerceptionNode(ManagedPerceptionNode):
     def _on_info(self, msg: CameraInfo) -> None:
         self.info = msg
 
+    def _on_joint_state(self, msg: JointState) -> None:
+        with self._joint_lock:
+            self._joint_states.append((stamp_to_ns(msg.header.stamp), msg))
+
+    def _joint_state_near(self, stamp_ns: int) -> JointState | None:
+        """The received joint state nearest in time to ``stamp_ns`` (None before the first one)."""
+        with self._joint_lock:
+            if not self._joint_states:
+                return None
+            return min(self._joint_states, key=lambda e: abs(e[0] - stamp_ns))[1]
+
     def _on_msg(self, index: int, msg: Image) -> None:
         if index == 0:
             self.stats.frame_in()
@@ -237,9 +304,39 @@ class PerceptionNode(ManagedPerceptionNode):
         self.input_arrived()
         worker = self.worker
         if worker is not None:
-            worker.submit((color, depth, self.info))  # a pair still waiting for the worker is replaced (a drop)
+            # the joint state is chosen now, while the ones around the frame's stamp are still kept
+            joints = self._joint_state_near(stamp_to_ns(color.header.stamp)) if self.self_filter else None
+            worker.submit((color, depth, self.info, joints))  # a pair still waiting for the worker is replaced (a drop)
 
-    def _process(self, color: Image, depth: Image, info: CameraInfo | None) -> None:
+    def _with_robot(self, frame: RGBDFrame, joints: JointState | None) -> RGBDFrame:
+        """``frame`` with the robot's state at its stamp, or ``frame`` as it is (counted and logged) where there is
+        no usable one."""
+        stamp = frame.stamp_ns
+        tol = int(float(self.get_parameter("joint_state_tolerance_s").value) * 1e9)
+        robot, why = None, f"no joint state on {self.get_parameter('joint_state_topic').value} yet"
+        if joints is not None:
+            tf_tol = int(float(self.get_parameter("tf_timeout_s").value) * 1e9)
+            try:
+                T_wb = self.tf.lookup(self.world, FRAME_ROBOT_BASE, stamp, tolerance_ns=tf_tol)
+            except WorkcellError as exc:
+                why = f"no transform {self.world} <- {FRAME_ROBOT_BASE}: {exc}"
+            else:
+                robot = joint_state_to_robot_state(joints, T_wb, stamp, tol)
+                why = "" if robot is not None else unusable_joint_state(joints, stamp, tol)
+        if robot is not None:
+            self._with_joints += 1
+            self.stats.set_value("frames with joint state", self._with_joints)
+            return replace(frame, robot=robot)
+        self._without_joints += 1
+        self.stats.set_value(NO_JOINT_STATE, self._without_joints)
+        self.stats.set_value("last joint state problem", why)
+        self.get_logger().warning(
+            f"frame processed without the robot's joint state (its points are not filtered out): {why}",
+            throttle_duration_sec=10.0,
+        )
+        return frame
+
+    def _process(self, color: Image, depth: Image, info: CameraInfo | None, joints: JointState | None) -> None:
         t0 = time.monotonic()
         if info is None:
             raise CameraInfoError(f"no camera_info received on {self.get_parameter('camera_info_topic').value} yet")
@@ -252,6 +349,8 @@ class PerceptionNode(ManagedPerceptionNode):
         except WorkcellError as exc:
             raise InputError(f"no transform {self.world} <- {cam_frame}: {exc}") from exc
         frame = rgbd_from_msgs(color, depth, info, T_world_camera=T_wc)
+        if self.self_filter:
+            frame = self._with_robot(frame, joints)
         with self._model_lock:
             pipeline = self.pipeline
             if pipeline is None:
@@ -275,6 +374,24 @@ class PerceptionNode(ManagedPerceptionNode):
         for k, v in scene.timings.items():
             self.stats.set_value(f"time {k} (s)", round(v, 4))
         self.stats.frame_out(latency_s=time.monotonic() - t0)
+
+
+def robot_margin_m(pipeline: object) -> float:
+    """The self-filter margin of a pipeline's model preset (``preprocess.robot_margin_m``; 0 for a pipeline
+    without one)."""
+    preprocess = getattr(getattr(getattr(pipeline, "model", None), "cfg", None), "preprocess", None)
+    return float(getattr(preprocess, "robot_margin_m", 0.0) or 0.0)
+
+
+def unusable_joint_state(msg: JointState, stamp_ns: int, tolerance_ns: int) -> str:
+    """Why ``msg`` gives no robot state for the frame at ``stamp_ns`` (a log line's reason)."""
+    dt = stamp_to_ns(msg.header.stamp) - int(stamp_ns)
+    if abs(dt) > tolerance_ns:
+        return f"the nearest joint state is {dt / 1e6:+.0f} ms from the frame (tolerance {tolerance_ns / 1e6:g} ms)"
+    missing = [n for n in PANDA_JOINTS if n not in msg.name]
+    if missing:
+        return f"the joint state lacks {', '.join(missing)}"
+    return "the joint state's positions do not match its names or are not finite"
 
 
 def main(argv: list[str] | None = None) -> int:
