@@ -1,7 +1,7 @@
 """Where DreamUp3D's segments go wrong on cluttered scenes: per ground-truth object, on the VALIDATION split.
 
     .venv/bin/python benchmarks/dreamup3d_clutter_errors.py --checkpoint CKPT [--pred dreamup3d|geometric]
-        [--data data/clutter] [--split val] [--scenes 20] [--view 0] [--no-robot-state]
+        [--data data/clutter] [--split val] [--scenes 20] [--view 0] [--no-robot-state] [--option KEY=VALUE ...]
         [--out benchmarks/results/dreamup3d_clutter_errors_val]
 
 For every object visible in view 0 (at least 50 pixels), its main label (the predicted label with most of its
@@ -103,6 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenes", type=int, default=20, help="first N scenes")
     p.add_argument("--view", type=int, default=0)
     p.add_argument("--no-robot-state", action="store_true", help="withhold the robot's joint state (no self-filter)")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="a DreamUp3D inference option (dreamup3d_perception.config.ARCH_EXEMPT), e.g. kernel_sigma=0.12")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "dreamup3d_clutter_errors_val")
     args = p.parse_args(argv)
     from tqdm import tqdm
@@ -111,7 +113,10 @@ def main(argv: list[str] | None = None) -> int:
     from workcell.datasets.loader import frame_from_sample
     from workcell.pipelines import make_pipeline
 
-    opts = {"checkpoint": str(args.checkpoint)} if args.pred == "dreamup3d" and args.checkpoint else {}
+    opts: dict = {"checkpoint": str(args.checkpoint)} if args.pred == "dreamup3d" and args.checkpoint else {}
+    for item in args.option:
+        key, _, value = item.partition("=")
+        opts[key] = json.loads(value) if value not in ("", "nan") else value
     pipe = make_pipeline(args.pred, **opts)
     n_slots = pipe.model.cfg.segmentation.n_slots if hasattr(pipe, "model") else 0
     ds = load_split(args.data, args.split)

@@ -251,3 +251,29 @@ def test_robot_forward_kinematics_matches_the_simulator_and_marks_points_on_its_
     far = rng.uniform(-0.4, 0.4, (400, 3)) + [0.3, 0.0, 0.2]
     far = far[cKDTree(surf).query(far)[0] > 0.1]
     assert model.near(near, state, 0.02).all() and not model.near(far, state, 0.02).any() and len(far)
+
+
+def test_a_fixed_kernel_width_is_used_and_not_trained(dataset, cfg):
+    import copy
+    import math
+
+    fixed_cfg = copy.deepcopy(cfg)
+    fixed_cfg.segmentation.kernel_sigma = 0.05
+    torch.manual_seed(0)
+    model = DreamUp3D(fixed_cfg)
+    cache = build_cache(dataset, "train", fixed_cfg)
+    items = valid_items(cache)
+    batch = make_batch(cache, items[:2], fixed_cfg, np.random.default_rng(0))
+    assert float(model.kernel_log_sigma()) == pytest.approx(math.log(0.05))
+    out = model(batch, torch.Generator().manual_seed(0))
+    out["loss"].backward()
+    assert model.log_sigma.grad is None  # the parameter stays in the state dict, untrained
+    assert model.gate_color.grad is not None and model.gate_color.grad.abs().sum() > 0
+    assert float(out["sigma"]) == pytest.approx(0.05)
+    # a narrower kernel gives each seed a smaller share of the scene than the learned one at its start
+    learned = DreamUp3D(cfg)
+    learned.load_state_dict(model.state_dict())
+    with torch.no_grad():
+        m_fixed = model.embed(batch, torch.Generator().manual_seed(1))["masks"]
+        m_learned = learned.embed(batch, torch.Generator().manual_seed(1))["masks"]
+    assert m_fixed[..., 1].sum() < m_learned[..., 1].sum()

@@ -78,6 +78,10 @@ class SegmentationConfig:
         0.0  # > 0: the input colour joins the embedding as g_rgb * rgb (a learned gate starting here); 0 = absent
     )
     scope_eps: float = 1e-6
+    # the IC-SBP kernel width sigma of alpha = exp(-|c - c_seed|^2 / sigma): 0 = learned (the thesis; it starts
+    # at 1 / (K ln 2)); > 0 = fixed at this value, not trained (a learned sigma widens as training goes on and
+    # one slot comes to hold several touching objects, docs/dreamup3d.md); an inference option too
+    kernel_sigma: float = 0.0
 
 
 @dataclass
@@ -214,6 +218,7 @@ ARCH_EXEMPT = {
     ("object", "completion_seeds"),
     ("object", "box_rotation_from"),
     ("segmentation", "min_points"),
+    ("segmentation", "kernel_sigma"),
     ("object", "box_on_table_max_gap_m"),
     ("preprocess", "pixel_stride"),
 }

@@ -129,6 +129,8 @@ class DreamUp3D(nn.Module):
         self.gate_rgb = nn.Parameter(torch.full((1,), float(sg.rgb_gate_init))) if sg.rgb_gate_init > 0 else None
         n = sg.n_slots
         self.log_sigma = nn.Parameter(torch.tensor(math.log(1.0 / (n * math.log(2.0)))))
+        if sg.kernel_sigma > 0:  # a fixed kernel: the parameter stays in the state dict, unused and untrained
+            self.log_sigma.requires_grad_(False)
         self.shape_enc = PointEncoder(ob.feat_dim, ob.enc_hidden, ob.e_dim)
         self.shape_graf = TriplaneGRAF(ob.e_dim, ob.plane_res, ob.plane_channels, ob.dec_hidden, color=False)
         self.obj_enc = PointEncoder(ob.feat_dim, ob.enc_hidden, ob.z_dim)
@@ -157,6 +159,11 @@ class DreamUp3D(nn.Module):
     def _autocast(self):  # noqa: ANN202
         return autocast(self.training and self.cfg.train.bf16, "cpu")
 
+    def kernel_log_sigma(self) -> torch.Tensor:
+        """log sigma of the IC-SBP kernel: the learned parameter, or the preset's fixed ``kernel_sigma``."""
+        ks = self.cfg.segmentation.kernel_sigma
+        return self.log_sigma if ks <= 0 else torch.tensor(math.log(ks))
+
     def embed(
         self, batch: Batch, generator: torch.Generator | None = None, fixed_seeds: torch.Tensor | None = None
     ) -> dict[str, torch.Tensor]:
@@ -174,7 +181,9 @@ class DreamUp3D(nn.Module):
             parts.append(self.gate_rgb * batch.colors)
         c = torch.cat(parts, -1)
         p_bg = torch.softmax(bg_logits, -1)[..., 0]  # (B, N)
-        m, seeds, active = icsbp(c, 1.0 - p_bg, sg.n_slots, self.log_sigma, generator, sg.scope_eps, fixed_seeds)
+        m, seeds, active = icsbp(
+            c, 1.0 - p_bg, sg.n_slots, self.kernel_log_sigma(), generator, sg.scope_eps, fixed_seeds
+        )
         masks = torch.cat([p_bg[..., None], m], -1)  # (B, N, S + 2)
         return {"masks": masks, "seeds": seeds, "active": active, "feat": feat, "c": c}
 
@@ -458,7 +467,7 @@ class DreamUp3D(nn.Module):
             "kl": l_kl.detach(),
             "scope": l_scope.detach(),
             "n_valid": valid.float().sum(1).mean(),
-            "sigma": self.log_sigma.detach().exp(),
+            "sigma": self.kernel_log_sigma().detach().exp(),
         }
 
     # ------------------------------------------------------------------ inference
