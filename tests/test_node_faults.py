@@ -241,3 +241,26 @@ def test_a_jump_of_the_ros_clock_resets_at_the_next_frame() -> None:
         node.destroy_node()
         other.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def test_a_publish_on_a_shut_down_context_is_the_process_ending_not_a_fault() -> None:
+    """A goal's feedback or a frame's outputs published while Ctrl-C shuts the context down: dropped quietly;
+    any other error of a publish still raises."""
+    from workcell.ros.runner import context_is_down, publish_feedback
+
+    class Handle:
+        def __init__(self, error: Exception | None) -> None:
+            self.error, self.sent = error, []
+
+        def publish_feedback(self, fb: object) -> None:
+            if self.error is not None:
+                raise self.error
+            self.sent.append(fb)
+
+    ok = Handle(None)
+    assert publish_feedback(ok, "fb") and ok.sent == ["fb"]
+    down = RuntimeError("Failed to publish: publisher's context is invalid, at /project/src/rcl/publisher.c:423")
+    assert context_is_down(down) and not publish_feedback(Handle(down), "fb")
+    with pytest.raises(RuntimeError, match="message too large"):
+        publish_feedback(Handle(RuntimeError("message too large")), "fb")
+    assert not context_is_down(ValueError("publisher's context is invalid"))

@@ -53,6 +53,7 @@ from workcell.ros.conversions import (
 )
 from workcell.ros.diagnostics import NodeStats, attach_diagnostics
 from workcell.ros.qos import reliable_qos
+from workcell.ros.runner import publish_feedback
 
 NS = "/rearrange_planner"
 TOPIC_OBJECTS = NS + "/objects"
@@ -210,7 +211,7 @@ class RearrangePlannerNode(Node):
         def call(request: PickPlaceRequest):  # noqa: ANN202
             fb = Rearrange.Feedback(step=self._step + 1, max_steps=budget, object_id=request.object_id,
                                     phase="moving", message=f"moving {request.object_id}")
-            handle.publish_feedback(fb)
+            publish_feedback(handle, fb)
             return self.robot(request)
 
         return call
@@ -232,7 +233,7 @@ class RearrangePlannerNode(Node):
             def on_step(rec: StepRecord) -> None:
                 self._step = rec.step
                 ok = rec.outcome is not None and rec.outcome.success
-                handle.publish_feedback(Rearrange.Feedback(
+                publish_feedback(handle, Rearrange.Feedback(
                     step=rec.step, max_steps=budget, action=rec.action.kind.value, object_id=rec.object_id,
                     goal_id=rec.goal_id, phase="moved" if ok else "failed", n_placed=rec.n_placed,
                     n_goal=len(self.goal.objects),

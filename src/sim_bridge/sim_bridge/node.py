@@ -50,6 +50,7 @@ from workcell.ros.conversions import (
 )
 from workcell.ros.diagnostics import NodeStats, attach_diagnostics
 from workcell.ros.qos import latched_qos, reliable_qos, sensor_qos
+from workcell.ros.runner import publish_feedback
 
 
 def declare_config(node: Node) -> BridgeConfig:
@@ -235,7 +236,7 @@ class SimBridgeNode(Node):
                 return result
 
             def feedback(phase: str, progress: float) -> None:
-                goal_handle.publish_feedback(PickPlace.Feedback(phase=phase, progress=float(progress)))
+                publish_feedback(goal_handle, PickPlace.Feedback(phase=phase, progress=float(progress)))
 
             try:
                 res = self.runner.pick_place(feedback=feedback, should_abort=lambda: goal_handle.is_cancel_requested,

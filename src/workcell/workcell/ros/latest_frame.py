@@ -27,6 +27,7 @@ from typing import Generic, Protocol, TypeVar
 
 from workcell.errors import WorkcellError
 from workcell.ros.diagnostics import NodeStats
+from workcell.ros.runner import context_is_down
 
 T = TypeVar("T")
 
@@ -122,4 +123,6 @@ class LatestFrameWorker(Generic[T]):
             except WorkcellError as exc:
                 self.logger.warning(f"frame rejected: {self.stats.rejected(exc)}")
             except Exception as exc:  # noqa: BLE001 - a node keeps running; reported on /diagnostics
+                if context_is_down(exc):
+                    return  # the process is ending: the frame's outputs have nowhere to go
                 self.logger.error(f"{self.what} failed on a frame: {self.stats.rejected(exc)}")

@@ -73,6 +73,24 @@ def shutdown_race(exc: BaseException, interrupted: threading.Event | None = None
     return isinstance(exc, RuntimeError) and (not rclpy.ok() or (interrupted is not None and interrupted.is_set()))
 
 
+def context_is_down(exc: BaseException) -> bool:
+    """True when ``exc`` is rclpy's error for a publish on a context that has been shut down: the process is ending
+    (a Ctrl-C / SIGTERM while a frame or a goal is processed), not a fault to report."""
+    text = str(exc)  # rclpy's RCLError carries rcl's message only
+    return isinstance(exc, RuntimeError) and ("context is invalid" in text or "publisher is invalid" in text)
+
+
+def publish_feedback(goal_handle: object, feedback: object) -> bool:
+    """``goal_handle.publish_feedback(feedback)``; False (and nothing raised) when the node is shutting down."""
+    try:
+        goal_handle.publish_feedback(feedback)  # type: ignore[attr-defined]
+    except RuntimeError as exc:
+        if context_is_down(exc):
+            return False
+        raise
+    return True
+
+
 def _watch_sigint() -> threading.Event:
     """An Event set when SIGINT arrives (the Python handler still raises KeyboardInterrupt)."""
     flag = threading.Event()
