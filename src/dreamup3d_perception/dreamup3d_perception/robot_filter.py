@@ -20,12 +20,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from workcell.constants import PANDA_JOINTS
 from workcell.errors import InputError
 from workcell.records import RobotState
 
 __all__ = ["PANDA_JOINTS", "RobotModel", "RobotState", "panda"]
-
-PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8)) + ("panda_finger_joint1", "panda_finger_joint2")
 
 
 def _origin(el: ET.Element | None) -> np.ndarray:
