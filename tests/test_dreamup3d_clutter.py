@@ -91,8 +91,9 @@ def test_clutter_test_preset_shapes_gradients_and_loss_falls(dataset, cfg):
         opt.zero_grad()
         out["loss"].backward()
         if step == 0:
-            for name in ("gate_rgb", "gate_color", "log_sigma"):
+            for name in ("gate_rgb", "gate_color"):
                 assert getattr(model, name).grad is not None and getattr(model, name).grad.abs().sum() > 0, name
+            assert model.log_sigma.grad is None  # the clutter presets fix the kernel width
             for name in ("backbone", "seg_head", "obj_graf", "shape_graf", "bg_enc", "bg_graf"):
                 assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in getattr(model, name).parameters()), (
                     name
@@ -257,6 +258,7 @@ def test_a_fixed_kernel_width_is_used_and_not_trained(dataset, cfg):
     import copy
     import math
 
+    assert cfg.segmentation.kernel_sigma == pytest.approx(1 / (12 * math.log(2)))  # the learned kernel's start
     fixed_cfg = copy.deepcopy(cfg)
     fixed_cfg.segmentation.kernel_sigma = 0.05
     torch.manual_seed(0)
@@ -271,7 +273,9 @@ def test_a_fixed_kernel_width_is_used_and_not_trained(dataset, cfg):
     assert model.gate_color.grad is not None and model.gate_color.grad.abs().sum() > 0
     assert float(out["sigma"]) == pytest.approx(0.05)
     # a narrower kernel gives each seed a smaller share of the scene than the learned one at its start
-    learned = DreamUp3D(cfg)
+    learned_cfg = copy.deepcopy(cfg)
+    learned_cfg.segmentation.kernel_sigma = 0.0
+    learned = DreamUp3D(learned_cfg)
     learned.load_state_dict(model.state_dict())
     with torch.no_grad():
         m_fixed = model.embed(batch, torch.Generator().manual_seed(1))["masks"]

@@ -19,6 +19,7 @@ Every field added for the clutter presets defaults to the ``cpu`` behaviour.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -303,6 +304,11 @@ def _test() -> DreamUp3DConfig:
     )
 
 
+# the clutter presets fix the IC-SBP kernel at the learned one's start, 1 / (K ln 2): learned, it widens over
+# training while the slots in use fall from 9 to under 5 per scene (docs/dreamup3d.md, Decisions)
+CLUTTER_KERNEL_SIGMA = {k: 1.0 / (k * math.log(2.0)) for k in (12, 16)}
+
+
 def _clutter_cpu() -> DreamUp3DConfig:
     # cluttered tables on one CPU thread (docs/dreamup3d.md, Decisions); every field not named here is the cpu preset's
     return DreamUp3DConfig(
@@ -315,7 +321,9 @@ def _clutter_cpu() -> DreamUp3DConfig:
             robot_base_xyz=(-0.55, 0.0, 0.0),
             robot_margin_m=0.02,
         ),
-        segmentation=SegmentationConfig(n_slots=12, embed_dim=8, color_gate_init=0.5, rgb_gate_init=0.5),
+        segmentation=SegmentationConfig(
+            n_slots=12, embed_dim=8, color_gate_init=0.5, rgb_gate_init=0.5, kernel_sigma=CLUTTER_KERNEL_SIGMA[12]
+        ),
         object=ObjectConfig(bg_plane_res=64, box_on_table_max_gap_m=0.02, so3_level_infer=1, box_refine_steps=6),
         train=TrainConfig(
             lr=3e-4,
@@ -345,7 +353,9 @@ def _clutter_gpu() -> DreamUp3DConfig:
             robot_margin_m=0.02,
         ),
         backbone=g.backbone,
-        segmentation=SegmentationConfig(n_slots=16, embed_dim=8, color_gate_init=0.5, rgb_gate_init=0.5),
+        segmentation=SegmentationConfig(
+            n_slots=16, embed_dim=8, color_gate_init=0.5, rgb_gate_init=0.5, kernel_sigma=CLUTTER_KERNEL_SIGMA[16]
+        ),
         object=dataclasses.replace(g.object, bg_plane_res=128, box_on_table_max_gap_m=0.02),
         train=dataclasses.replace(
             g.train,
@@ -372,7 +382,9 @@ def _clutter_test() -> DreamUp3DConfig:
             robot_margin_m=c.preprocess.robot_margin_m,
         ),
         backbone=t.backbone,
-        segmentation=dataclasses.replace(t.segmentation, n_slots=12, color_gate_init=0.5, rgb_gate_init=0.5),
+        segmentation=dataclasses.replace(
+            t.segmentation, n_slots=12, color_gate_init=0.5, rgb_gate_init=0.5, kernel_sigma=CLUTTER_KERNEL_SIGMA[12]
+        ),
         object=dataclasses.replace(t.object, bg_plane_res=16, box_on_table_max_gap_m=0.02),
         train=dataclasses.replace(t.train, cache_depth_stride=2),
     )
