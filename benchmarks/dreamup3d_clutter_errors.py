@@ -147,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     out = {"command": cmd.strip(), "n_slots": n_slots, "groups": res, "frames": fr,
            "merged_colour_diff_median": float(np.median(merged)) if merged else float("nan")}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps(out, indent=1) + "\n")
+    args.out.with_name(args.out.name + ".json").write_text(json.dumps(out, indent=1) + "\n")
     lines = [f"# {args.pred} segments on {args.data.name}/{args.split}, per ground-truth object (view {args.view})", "",
              f"Command: `{cmd.strip()}`. Definitions: the script's docstring.", "",
              "| objects | n | own | merged | missed | merged into a touching object |", "|---|---|---|---|---|---|"]
@@ -160,8 +160,8 @@ def main(argv: list[str] | None = None) -> int:
               "labels holding 2+ objects |", "|---|---|---|---|---|---|---|",
               f"| K = {n_slots or '-'} | {fr['objects']:.1f} | {fr['labels']:.1f} | {fr['full']:.2f} | "
               f"{fr['on_robot']:.2f} | {fr['on_table']:.2f} | {fr['holding_two_or_more']:.2f} |"]
-    args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
-    print(f"wrote {args.out.with_suffix('.json')} and .md")
+    args.out.with_name(args.out.name + ".md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {args.out.with_name(args.out.name + '.json')} and .md")
     return 0
 
 
