@@ -85,7 +85,7 @@ def test_looped_bag_resets_apex_and_dreamup3d(tmp_path: Path) -> None:
     from workcell.ros.conversions import stamp_to_ns
 
     bag = tmp_path / "two_scenes"
-    _bag(bag)
+    t0 = _bag(bag)
     perception = dreamup3d(tmp_path / "dreamup3d.log", use_sim_time=True)
     apex = workcell_run(
         "apex_tracker",
@@ -141,4 +141,13 @@ def test_looped_bag_resets_apex_and_dreamup3d(tmp_path: Path) -> None:
         assert max(int(s[4].get("resets on time jumps", 0)) for s in statuses) >= 2, statuses[-1]
         firsts = [lp[0][1] for lp in loops]
         assert firsts[0], (name, loops[0])  # the first scene's objects were perceived
-        assert all(f == firsts[0] for f in firsts[1:]), (name, firsts, loops)
+        # a loop whose first output is of the first scene gets the first loop's ids; a loaded node may first perceive
+        # the second scene, and DreamUp3D then numbers its objects afresh from 1 (carried ids would go on from the
+        # previous loop's)
+        scene_of = [(lp[0][0] - t0) * RATE_HZ // 1e9 // 4 for lp in loops]
+        assert scene_of[0] == 0, (name, loops[0])
+        for scene, f in zip(scene_of[1:], firsts[1:]):
+            if scene == 0:
+                assert f == firsts[0], (name, firsts, loops)
+            elif name == "dreamup3d":
+                assert set(f) == {str(i) for i in range(1, len(f) + 1)}, (name, firsts, loops)
