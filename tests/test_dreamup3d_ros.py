@@ -288,7 +288,12 @@ def test_clutter_model_takes_the_robot_state_from_joint_states_and_tf_static(tmp
             for shot, st in zip(shots, stamps):
                 joints(st - 10_000_000)  # 10 ms before the frame, as a 30 Hz publisher has one
                 assert frame_out(shot, st), session.tail()
-            assert diag_shows(lambda d: int(d.get("frames with joint state", 0)) >= len(stamps)), diags[-1:]
+            # the /diagnostics snapshot after both frames went out (a status may be published between the count
+            # of a frame's joint state and the count of its output)
+            assert diag_shows(
+                lambda d: int(d.get("frames with joint state", 0)) >= len(stamps)
+                and int(d.get("frames out", 0)) >= len(stamps)
+            ), diags[-1:]
             last = diags[-1]
             assert last["self filter"].startswith("on") and last["frames without joint state"] == "0", last
             assert int(last["frames out"]) >= len(stamps) and "last joint state problem" not in last, last
