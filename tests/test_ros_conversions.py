@@ -165,10 +165,11 @@ def test_pose_and_transform_round_trip() -> None:
 def test_joint_state_to_robot_state_reorders_and_refuses_incomplete_or_stale_states() -> None:
     from sensor_msgs.msg import JointState
 
-    from dreamup3d_perception.robot_filter import PANDA_JOINTS
-    from workcell.constants import PANDA_JOINTS as CONTRACT_JOINTS
+    from dreamup3d_perception.robot_filter import panda
+    from workcell.constants import PANDA_JOINTS
 
-    assert CONTRACT_JOINTS == PANDA_JOINTS  # the conversion's order is the self-filter's
+    # the contract's joints are the movable joints of the URDF that the self-filter poses, in its order
+    assert tuple(j.name for j in panda().joints if j.kind != "fixed") == PANDA_JOINTS
     T = np.eye(4)
     T[:3, 3] = [-0.55, 0.0, 0.0]
     value = {n: 0.1 * (k + 1) for k, n in enumerate(PANDA_JOINTS)}  # panda_joint1 0.1 ... panda_finger_joint2 0.9
