@@ -135,6 +135,7 @@ class LossConfig:
     w_sparsity: float = 0.1
     w_kl: float = 1e-3
     w_scope: float = 0.5  # leftover scope penalty (ObPose eq. 5.12)
+    w_boundary: float = 0.0  # > 0: the IC-SBP affinity of neighbouring points agrees with the surface cue (dreamup3d_perception.boundary)
     rho_empty: float = 1.0  # density of the empty-space samples (uniform along the ray)
 
 
@@ -307,6 +308,9 @@ def _test() -> DreamUp3DConfig:
 # the clutter presets fix the IC-SBP kernel at the learned one's start, 1 / (K ln 2): learned, it widens over
 # training while the slots in use fall from 9 to under 5 per scene (docs/dreamup3d.md, Decisions)
 CLUTTER_KERNEL_SIGMA = {k: 1.0 / (k * math.log(2.0)) for k in (12, 16)}
+# ... and train the embedding's affinity of neighbouring points against the concave-crease cue: with the kernel
+# fixed, the slots in use still fall, because a slot that covers two touching objects satisfies the objective
+CLUTTER_W_BOUNDARY = 1.0
 
 
 def _clutter_cpu() -> DreamUp3DConfig:
@@ -325,6 +329,7 @@ def _clutter_cpu() -> DreamUp3DConfig:
             n_slots=12, embed_dim=8, color_gate_init=0.5, rgb_gate_init=0.5, kernel_sigma=CLUTTER_KERNEL_SIGMA[12]
         ),
         object=ObjectConfig(bg_plane_res=64, box_on_table_max_gap_m=0.02, so3_level_infer=1, box_refine_steps=6),
+        loss=LossConfig(w_boundary=CLUTTER_W_BOUNDARY),
         train=TrainConfig(
             lr=3e-4,
             max_iters=200000,
@@ -357,6 +362,7 @@ def _clutter_gpu() -> DreamUp3DConfig:
             n_slots=16, embed_dim=8, color_gate_init=0.5, rgb_gate_init=0.5, kernel_sigma=CLUTTER_KERNEL_SIGMA[16]
         ),
         object=dataclasses.replace(g.object, bg_plane_res=128, box_on_table_max_gap_m=0.02),
+        loss=dataclasses.replace(g.loss, w_boundary=CLUTTER_W_BOUNDARY),
         train=dataclasses.replace(
             g.train,
             budget_minutes=360.0,
@@ -386,6 +392,7 @@ def _clutter_test() -> DreamUp3DConfig:
             t.segmentation, n_slots=12, color_gate_init=0.5, rgb_gate_init=0.5, kernel_sigma=CLUTTER_KERNEL_SIGMA[12]
         ),
         object=dataclasses.replace(t.object, bg_plane_res=16, box_on_table_max_gap_m=0.02),
+        loss=dataclasses.replace(t.loss, w_boundary=CLUTTER_W_BOUNDARY),
         train=dataclasses.replace(t.train, cache_depth_stride=2),
     )
 

@@ -273,7 +273,7 @@ def make_batch(
 ) -> Batch:
     """Batch of (scene, input view) items; queries from all views, in each input view's table frame."""
     a, tc = cache.arrays, cfg.train
-    P, C, BP, BC, SU, SR, EM, DE, KK, TV = [], [], [], [], [], [], [], [], [], []
+    P, C, BP, BC, SU, SR, EM, DE, KK, TV, CA = [], [], [], [], [], [], [], [], [], [], []
     lo, hi = np.array(cfg.preprocess.workspace_min), np.array(cfg.preprocess.workspace_max)
     for s, v in items:
         T_wt = a["T_world_table"][s, v].astype(np.float64)
@@ -289,6 +289,7 @@ def make_batch(
         DE.append(a["depth"][s].astype(np.float32))
         KK.append(a["K"][s])
         TV.append(np.linalg.inv(a["T_world_camera"][s].astype(np.float64)) @ T_wt)  # (V, 4, 4) table -> camera
+        CA.append(to_table(a["T_world_camera"][s, v, :3, 3][None].astype(np.float64), T_wt)[0])  # input camera
     B = len(items)
     sparse = rng.uniform(lo, hi, (B, tc.n_sparsity, 3)).astype(np.float32)
     sparse[:, : tc.n_sparsity // 4, 2] = rng.uniform(lo[2], 0.0, (B, tc.n_sparsity // 4))  # below the table
@@ -303,6 +304,7 @@ def make_batch(
         surf_rgb=t(SR),
         empty=t(EM),
         sparse=torch.as_tensor(sparse),
+        cam=t(CA),
     )
 
 

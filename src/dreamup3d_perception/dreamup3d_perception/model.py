@@ -19,6 +19,7 @@ import torch.nn.functional as F
 from scipy.spatial import cKDTree
 from torch import nn
 
+from dreamup3d_perception.boundary import affinity_loss, surface_pairs
 from dreamup3d_perception.config import DreamUp3DConfig
 from dreamup3d_perception.nets import PlaneGRAF, PointEncoder, PointUNet, TriplaneGRAF, icsbp, mlp
 from dreamup3d_perception.so3 import min_volume_box
@@ -44,7 +45,7 @@ class Views:
 class Batch:
     """Model inputs (B frames). points/colors (B, N, 3); bg_points/bg_colors (B, Nb, 3).
     Training queries (optional at inference): surf/surf_rgb (B, Ns, 3) from all views, empty (B, Ne, 3),
-    sparse (B, Np, 3); views for free-space tests."""
+    sparse (B, Np, 3); views for free-space tests; cam (B, 3) the input view's camera centre (the surface cue)."""
 
     points: torch.Tensor
     colors: torch.Tensor
@@ -55,6 +56,7 @@ class Batch:
     surf_rgb: torch.Tensor | None = None
     empty: torch.Tensor | None = None
     sparse: torch.Tensor | None = None
+    cam: torch.Tensor | None = None
 
 
 @dataclass
@@ -448,6 +450,12 @@ class DreamUp3D(nn.Module):
         l_kl = (kl * valid.float()).sum() / valid.float().sum().clamp_min(1.0)
         l_kl = l_kl + 0.5 * (bg_mu**2 + bg_lv.exp() - 1 - bg_lv).sum(-1).mean()
 
+        # the embedding's affinity of neighbouring points against the surface cue (touching objects apart)
+        l_boundary = torch.zeros(())
+        if lc.w_boundary > 0 and batch.cam is not None:
+            nbr, join, cut = surface_pairs(batch.points, batch.cam)
+            l_boundary = affinity_loss(emb["c"], self.kernel_log_sigma(), nbr, join, cut, 1.0 - masks[..., 0].detach())
+
         loss = (
             lc.w_obs * l_obs
             + lc.w_empty * l_empty
@@ -456,6 +464,7 @@ class DreamUp3D(nn.Module):
             + lc.w_sparsity * l_sparsity
             + lc.w_kl * l_kl
             + lc.w_scope * l_scope
+            + lc.w_boundary * l_boundary
         )
         return {
             "loss": loss,
@@ -466,6 +475,7 @@ class DreamUp3D(nn.Module):
             "sparsity": l_sparsity.detach(),
             "kl": l_kl.detach(),
             "scope": l_scope.detach(),
+            "boundary": l_boundary.detach(),
             "n_valid": valid.float().sum(1).mean(),
             "sigma": self.kernel_log_sigma().detach().exp(),
         }
