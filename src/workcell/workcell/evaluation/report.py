@@ -198,7 +198,7 @@ def markdown_report(result: EvalResult, info: dict[str, Any], figs: dict[str, Pa
         "",
         f"- command: `{info['command']}`",
         f"- scored: {info['n_items']} {'videos' if result.kind in ('pushing', 'video3d') else 'scenes'}"
-        f" of kind `{result.kind}`; generated {info['date_utc']} on {info.get('host', '?')}",
+        f" of kind `{info.get('dataset_kind', result.kind)}`; generated {info['date_utc']} on {info.get('host', '?')}",
         "- thesis rows are the thesis's own figures on its own data; ours are measured by this command on "
         "our simulated data and are comparable in kind, not in data.",
         "- "
