@@ -302,6 +302,8 @@ def test_bad_input_gives_one_line_errors(tmp_path: Path, capsys: pytest.CaptureF
         (["bag", "recover", str(bag)], "nothing to recover"),
         (["replay", str(tmp_path / "empty"), "--through", "depth_threshold", "-o", str(tmp_path / "o2")], "not a bag"),
         (["replay", str(bag), "--through", "nope", "-o", str(tmp_path / "o3")], "unknown pipeline"),
+        (["replay", str(bag), "--through", "depth_threshold", "-o", str(tmp_path / "o4"), "--joint-state-tolerance",
+          "-1"], "--joint-state-tolerance must be >= 0"),
     ]
     for argv, words in cases:
         capsys.readouterr()

@@ -194,7 +194,7 @@ def test_clutter_model_takes_the_robot_state_from_joint_states_and_tf_static(tmp
     subscribes /joint_states, and every frame published with sim_bridge's joint state beside it (and world <-
     panda_link0 on /tf_static) is processed with it ("frames without joint state" stays 0 on /diagnostics); a
     frame with no joint state near its stamp, and one whose joint state lacks a finger joint, are processed
-    without it, counted, and the reason shown."""
+    without it, counted, and the reason shown; the arm's and the gripper's joints in two messages are merged."""
     import rclpy
     import torch
     from diagnostic_msgs.msg import DiagnosticArray
@@ -308,7 +308,14 @@ def test_clutter_model_takes_the_robot_state_from_joint_states_and_tf_static(tmp
             joints(lacking, skip=("panda_finger_joint2",))
             assert frame_out(shots[1], lacking), session.tail()
             assert diag_shows(lambda d: d.get("frames without joint state") == "2"), diags[-1:]
-            assert "lacks panda_finger_joint2" in diags[-1]["last joint state problem"], diags[-1]
+            assert "lack panda_finger_joint2" in diags[-1]["last joint state problem"], diags[-1]
+            # the arm's joints and the gripper's in two messages (a driver that publishes them apart): merged
+            split = t0 + 3 * 10**10
+            joints(split - 5_000_000, skip=("panda_finger_joint1", "panda_finger_joint2"))
+            joints(split + 3_000_000, skip=tuple(n for n in names if "finger" not in n))
+            assert frame_out(shots[0], split), session.tail()
+            assert diag_shows(lambda d: int(d.get("frames with joint state", 0)) == len(stamps) + 1), diags[-1:]
+            assert diags[-1].get("frames without joint state") == "2", diags[-1]
             assert session.proc.poll() is None
         finally:
             ex.shutdown()

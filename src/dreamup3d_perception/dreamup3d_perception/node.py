@@ -7,8 +7,9 @@ Subscribes (sensor QoS): colour image (rgb8), aligned depth (16UC1 mm), aligned-
 /tf and /tf_static (world <- camera optical frame, own TF buffer: tf2_ros is not in the wheels).
 Colour and depth are paired by exact stamp; the latest camera_info is used (none yet = rejected frame).
 Self-filter (a checkpoint whose preset has ``preprocess.robot_margin_m`` > 0, and ``self_filter`` true): also
-subscribes /joint_states (reliable, depth 10); each frame takes the joint state nearest its stamp (within
-``joint_state_tolerance_s``) and world <- panda_link0 from TF as ``frame.robot``, so that the robot's own points are
+subscribes /joint_states (reliable, depth 10); each frame takes the robot's joint positions from the joint states
+nearest its stamp (within ``joint_state_tolerance_s``; the arm and the gripper may come in separate messages,
+workcell.ros.joint_states) and world <- panda_link0 from TF as ``frame.robot``, so that the robot's own points are
 not input. A frame without a usable joint state (none yet, too far in time, a joint missing) is processed without
 it, counted as "frames without joint state" on /diagnostics and logged (at most every 10 s).
 Publishes: /perception/instance_mask (16UC1, header of the colour image), /perception/label_info
@@ -26,7 +27,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import deque
 from dataclasses import replace
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -41,7 +41,6 @@ from workcell.constants import (
     FRAME_ROBOT_BASE,
     FRAME_WORLD,
     NS_PERCEPTION,
-    PANDA_JOINTS,
     REL_INSTANCE_MASK,
     REL_LABEL_INFO,
     REL_LATENTS,
@@ -58,7 +57,6 @@ from workcell.errors import CameraInfoError, ConfigError, InputError, WorkcellEr
 from workcell.records import RGBDFrame
 from workcell.ros.conversions import (
     camera_info_to_model,
-    joint_state_to_robot_state,
     label_info,
     mask_to_image,
     rgbd_from_msgs,
@@ -68,6 +66,7 @@ from workcell.ros.conversions import (
     scene_to_tf,
     stamp_to_ns,
 )
+from workcell.ros.joint_states import JointStateHistory, JointStateWindow
 from workcell.ros.latest_frame import LatestFrameWorker
 from workcell.ros.managed import ManagedPerceptionNode
 from workcell.ros.params import declare_ranged
@@ -158,7 +157,7 @@ class PerceptionNode(ManagedPerceptionNode):
         self._sync_dropped = 0
         self.last_labels: tuple[int, ...] | None = None
         self._joint_lock = threading.Lock()
-        self._joint_states: deque[tuple[int, JointState]] = deque(maxlen=JOINT_STATES_KEPT)  # (stamp ns, message)
+        self._joint_states = JointStateHistory(maxlen=JOINT_STATES_KEPT)
         self.self_filter = False
         self.start()
 
@@ -283,14 +282,13 @@ class PerceptionNode(ManagedPerceptionNode):
 
     def _on_joint_state(self, msg: JointState) -> None:
         with self._joint_lock:
-            self._joint_states.append((stamp_to_ns(msg.header.stamp), msg))
+            self._joint_states.add_message(msg)
 
-    def _joint_state_near(self, stamp_ns: int) -> JointState | None:
-        """The received joint state nearest in time to ``stamp_ns`` (None before the first one)."""
+    def _joint_window(self, stamp_ns: int) -> JointStateWindow:
+        """The received joint states within ``joint_state_tolerance_s`` of ``stamp_ns``, nearest first."""
+        tol = int(float(self.get_parameter("joint_state_tolerance_s").value) * 1e9)
         with self._joint_lock:
-            if not self._joint_states:
-                return None
-            return min(self._joint_states, key=lambda e: abs(e[0] - stamp_ns))[1]
+            return self._joint_states.window(stamp_ns, tol)
 
     def _on_msg(self, index: int, msg: Image) -> None:
         if index == 0:
@@ -305,24 +303,22 @@ class PerceptionNode(ManagedPerceptionNode):
         worker = self.worker
         if worker is not None:
             # the joint state is chosen now, while the ones around the frame's stamp are still kept
-            joints = self._joint_state_near(stamp_to_ns(color.header.stamp)) if self.self_filter else None
+            joints = self._joint_window(stamp_to_ns(color.header.stamp)) if self.self_filter else None
             worker.submit((color, depth, self.info, joints))  # a pair still waiting for the worker is replaced (a drop)
 
-    def _with_robot(self, frame: RGBDFrame, joints: JointState | None) -> RGBDFrame:
+    def _with_robot(self, frame: RGBDFrame, joints: JointStateWindow) -> RGBDFrame:
         """``frame`` with the robot's state at its stamp, or ``frame`` as it is (counted and logged) where there is
         no usable one."""
         stamp = frame.stamp_ns
-        tol = int(float(self.get_parameter("joint_state_tolerance_s").value) * 1e9)
-        robot, why = None, f"no joint state on {self.get_parameter('joint_state_topic').value} yet"
-        if joints is not None:
+        robot, why = None, joints.problem(str(self.get_parameter("joint_state_topic").value))
+        if joints.messages:
             tf_tol = int(float(self.get_parameter("tf_timeout_s").value) * 1e9)
             try:
                 T_wb = self.tf.lookup(self.world, FRAME_ROBOT_BASE, stamp, tolerance_ns=tf_tol)
             except WorkcellError as exc:
                 why = f"no transform {self.world} <- {FRAME_ROBOT_BASE}: {exc}"
             else:
-                robot = joint_state_to_robot_state(joints, T_wb, stamp, tol)
-                why = "" if robot is not None else unusable_joint_state(joints, stamp, tol)
+                robot = joints.robot_state(T_wb)
         if robot is not None:
             self._with_joints += 1
             self.stats.set_value("frames with joint state", self._with_joints)
@@ -336,7 +332,7 @@ class PerceptionNode(ManagedPerceptionNode):
         )
         return frame
 
-    def _process(self, color: Image, depth: Image, info: CameraInfo | None, joints: JointState | None) -> None:
+    def _process(self, color: Image, depth: Image, info: CameraInfo | None, joints: JointStateWindow | None) -> None:
         t0 = time.monotonic()
         if info is None:
             raise CameraInfoError(f"no camera_info received on {self.get_parameter('camera_info_topic').value} yet")
@@ -381,17 +377,6 @@ def robot_margin_m(pipeline: object) -> float:
     without one)."""
     preprocess = getattr(getattr(getattr(pipeline, "model", None), "cfg", None), "preprocess", None)
     return float(getattr(preprocess, "robot_margin_m", 0.0) or 0.0)
-
-
-def unusable_joint_state(msg: JointState, stamp_ns: int, tolerance_ns: int) -> str:
-    """Why ``msg`` gives no robot state for the frame at ``stamp_ns`` (a log line's reason)."""
-    dt = stamp_to_ns(msg.header.stamp) - int(stamp_ns)
-    if abs(dt) > tolerance_ns:
-        return f"the nearest joint state is {dt / 1e6:+.0f} ms from the frame (tolerance {tolerance_ns / 1e6:g} ms)"
-    missing = [n for n in PANDA_JOINTS if n not in msg.name]
-    if missing:
-        return f"the joint state lacks {', '.join(missing)}"
-    return "the joint state's positions do not match its names or are not finite"
 
 
 def main(argv: list[str] | None = None) -> int:

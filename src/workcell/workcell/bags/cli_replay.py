@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 
 from workcell.bags.replay import ReplayConfig, replay
-from workcell.constants import TOPIC_COLOR_IMAGE, TOPIC_DEPTH_IMAGE, TOPIC_RGBD_INFO
+from workcell.constants import TOPIC_COLOR_IMAGE, TOPIC_DEPTH_IMAGE, TOPIC_JOINT_STATES, TOPIC_RGBD_INFO
 from workcell.errors import ConfigError
 
 
@@ -43,6 +43,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--info-topic", default=TOPIC_RGBD_INFO, help="camera_info (default: the aligned depth's, as the nodes read)")
     parser.add_argument("--namespace", default="", help="output namespace (default /perception, /apex for apex)")
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: all)")
+    parser.add_argument("--joint-state-topic", default=TOPIC_JOINT_STATES,
+                        help="the robot's joint states for the self-filter (a model whose preset has one)")
+    parser.add_argument("--joint-state-tolerance", type=float, default=0.1, metavar="S",
+                        help="largest stamp difference of a frame's joint states, seconds (the node's "
+                             "joint_state_tolerance_s; default 0.1)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
 
 
@@ -51,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.through not in PIPELINES:
         raise ConfigError(f"unknown pipeline {args.through!r}; known: {', '.join(sorted(PIPELINES))}")
+    if not args.joint_state_tolerance >= 0:
+        raise ConfigError(f"--joint-state-tolerance must be >= 0 seconds, got {args.joint_state_tolerance}")
     cfg = ReplayConfig(
         pipeline=args.through,
         output=args.output,
@@ -61,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
         info_topic=args.info_topic,
         namespace=args.namespace,
         max_frames=args.max_frames,
+        joint_state_topic=args.joint_state_topic,
+        joint_state_tolerance_ns=int(round(args.joint_state_tolerance * 1e9)),
         overwrite=args.overwrite,
     )
     report = replay(args.bag, cfg)

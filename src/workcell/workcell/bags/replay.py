@@ -27,7 +27,6 @@ rclpy is used only for (de)serialisation; nothing is published.
 
 from __future__ import annotations
 
-import bisect
 import os
 import random
 import shutil
@@ -64,6 +63,7 @@ from workcell.constants import (
 )
 from workcell.errors import BagError, InputError
 from workcell.records import RGBDFrame, RobotState
+from workcell.ros.joint_states import JointStateHistory
 
 NAMESPACES = {"apex": NS_APEX}  # every other pipeline publishes under /perception
 
@@ -133,7 +133,7 @@ NO_JOINT_STATE = "frames without a usable joint state (no self-filter)"
 NO_ROBOT_BASE = f"frames without the robot's base on TF (world <- {FRAME_ROBOT_BASE}; no self-filter)"
 
 
-class JointStates:
+class JointStates(JointStateHistory):
     """A bag's joint states by stamp, kept serialised (a long recording stays small); decoded when asked for."""
 
     def __init__(self, bag: BagReader, topic: str = TOPIC_JOINT_STATES) -> None:
@@ -142,31 +142,14 @@ class JointStates:
 
         from workcell.ros.conversions import stamp_to_ns
 
-        self._type = JointState
+        super().__init__(decode=lambda data: deserialize_message(data, JointState))
         self.undecodable = 0
-        pairs: list[tuple[int, bytes]] = []
         if topic in bag.topics:
             for m in bag.messages([topic]):
                 try:
-                    pairs.append((stamp_to_ns(deserialize_message(m.data, JointState).header.stamp), m.data))
+                    self.add(stamp_to_ns(deserialize_message(m.data, JointState).header.stamp), m.data)
                 except (ValueError, TypeError, RuntimeError):  # rclpy raises these on bad CDR
                     self.undecodable += 1
-        pairs.sort(key=lambda p: p[0])
-        self.stamps = [t for t, _ in pairs]
-        self._data = [d for _, d in pairs]
-
-    def __len__(self) -> int:
-        return len(self.stamps)
-
-    def nearest(self, stamp_ns: int):  # noqa: ANN201 - sensor_msgs/JointState or None
-        """The joint state whose stamp is nearest ``stamp_ns`` (None for a bag without any)."""
-        from rclpy.serialization import deserialize_message
-
-        if not self.stamps:
-            return None
-        i = bisect.bisect_left(self.stamps, stamp_ns)
-        best = min((j for j in (i - 1, i) if 0 <= j < len(self.stamps)), key=lambda j: abs(self.stamps[j] - stamp_ns))
-        return deserialize_message(self._data[best], self._type)
 
 
 def robot_state_of(
@@ -177,7 +160,6 @@ def robot_state_of(
     notes: Counter,  # noqa: ANN001 - TfBuffer
 ) -> RobotState | None:
     """The robot's state at ``frame``'s stamp from the bag's joint states and TF, or None (counted in ``notes``)."""
-    from workcell.ros.conversions import joint_state_to_robot_state
     from workcell.ros.tf_buffer import TransformError
 
     try:
@@ -185,8 +167,7 @@ def robot_state_of(
     except TransformError:
         notes[NO_ROBOT_BASE] += 1
         return None
-    msg = joints.nearest(frame.stamp_ns)
-    robot = joint_state_to_robot_state(msg, T_wb, frame.stamp_ns, config.joint_state_tolerance_ns)
+    robot = joints.window(frame.stamp_ns, config.joint_state_tolerance_ns).robot_state(T_wb)
     notes[WITH_ROBOT if robot is not None else NO_JOINT_STATE] += 1
     return robot
 

@@ -333,13 +333,28 @@ def joint_state_to_robot_state(
     """
     if stamp_ns is not None and abs(stamp_to_ns(msg.header.stamp) - int(stamp_ns)) > tolerance_ns:
         return None
-    names, positions = list(msg.name), list(msg.position)
-    if len(positions) != len(names):
-        return None
-    index = {n: i for i, n in enumerate(names)}
-    if any(n not in index for n in joint_names):
-        return None
-    q = np.array([positions[index[n]] for n in joint_names], dtype=float)
+    return joint_states_to_robot_state([msg], T_world_base, joint_names)
+
+
+def joint_states_to_robot_state(
+    msgs: Sequence[JointState], T_world_base: np.ndarray, joint_names: Sequence[str] = PANDA_JOINTS
+) -> RobotState | None:
+    """Several sensor_msgs/JointState (a driver that publishes the arm and the gripper apart), first the one to
+    prefer, + the base's pose -> RobotState: each joint of ``joint_names`` from the first message that lists it
+    with a finite position (a message whose positions do not match its names is skipped); None where a joint is
+    in none of them."""
+    q = np.full(len(joint_names), np.nan)
+    want = {n: i for i, n in enumerate(joint_names)}
+    for msg in msgs:
+        names, positions = list(msg.name), list(msg.position)
+        if len(positions) != len(names):
+            continue
+        for n, p in zip(names, positions):
+            i = want.get(n)
+            if i is not None and not np.isfinite(q[i]) and np.isfinite(p):
+                q[i] = float(p)
+        if np.all(np.isfinite(q)):
+            break
     T = np.asarray(T_world_base, dtype=float)
     if not np.all(np.isfinite(q)) or T.shape != (4, 4):
         return None
