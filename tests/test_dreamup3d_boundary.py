@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from dreamup3d_perception.boundary import affinity_loss, surface_pairs
+from dreamup3d_perception.boundary import slot_sharing_loss, surface_pairs
 
 
 def _grid(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -49,22 +49,38 @@ def test_a_convex_edge_is_not_cut():
     assert join[0].numpy()[across].mean() > 0.5
 
 
-def test_the_loss_prefers_an_embedding_that_is_apart_across_the_crease():
+def _masks(slot_of_point: np.ndarray, n_slots: int, p_bg: float = 0.1) -> torch.Tensor:
+    """(1, N, S + 2) IC-SBP masks: background p_bg, the rest on one slot per point (nearly: 1 % on the others)."""
+    N = len(slot_of_point)
+    q = np.full((N, n_slots), 0.01 / (n_slots - 1))
+    q[np.arange(N), slot_of_point] = 0.99
+    m = np.concatenate([np.full((N, 1), p_bg), (1 - p_bg) * q, np.zeros((N, 1))], 1)
+    return torch.as_tensor(m[None], dtype=torch.float32)
+
+
+def test_the_loss_prefers_slots_that_part_at_the_crease_over_one_slot_for_both_faces():
     pts, cam, face = _corner(concave=True)
     nbr, join, cut = surface_pairs(pts, cam)
-    log_sigma = torch.tensor(np.log(0.12))
-    weight = torch.ones(pts.shape[:2])
-    one = torch.zeros(1, pts.shape[1], 2)
-    two = torch.as_tensor(np.eye(2)[face][None], dtype=torch.float32)
-    assert affinity_loss(two, log_sigma, nbr, join, cut, weight) < affinity_loss(one, log_sigma, nbr, join, cut, weight)
-    c = torch.randn(1, pts.shape[1], 4, requires_grad=True)
-    loss = affinity_loss(c, log_sigma, nbr, join, cut, weight)
+    apart = slot_sharing_loss(_masks(face, 4), nbr, join, cut)
+    together = slot_sharing_loss(_masks(np.zeros_like(face), 4), nbr, join, cut)
+    shattered = slot_sharing_loss(_masks(np.arange(len(face)) % 4, 4), nbr, join, cut)
+    assert apart < together and apart < shattered
+    logits = torch.randn(1, pts.shape[1], 6, requires_grad=True)
+    loss = slot_sharing_loss(torch.softmax(logits, -1), nbr, join, cut)
     loss.backward()
-    assert torch.isfinite(loss) and c.grad is not None and torch.isfinite(c.grad).all() and c.grad.abs().sum() > 0
+    assert torch.isfinite(loss) and logits.grad is not None and torch.isfinite(logits.grad).all()
+    assert logits.grad.abs().sum() > 0
 
 
-def test_no_object_probability_gives_no_loss():
-    pts, cam, _ = _corner(concave=True)
+def test_the_loss_does_not_reward_the_background_or_the_scope():
+    pts, cam, face = _corner(concave=True)
     nbr, join, cut = surface_pairs(pts, cam)
-    c = torch.randn(1, pts.shape[1], 4)
-    assert float(affinity_loss(c, torch.tensor(-2.0), nbr, join, cut, torch.zeros(pts.shape[:2]))) == 0.0
+    m = _masks(face, 4)
+    # the background probability cancels: the same slot split at any background level scores the same
+    for p_bg in (0.05, 0.5):
+        assert torch.isclose(slot_sharing_loss(_masks(face, 4, p_bg), nbr, join, cut),
+                             slot_sharing_loss(m, nbr, join, cut), rtol=1e-4)
+    # every object point left in the redundant scope shares no slot: the worst for the joined pairs
+    scope = torch.zeros_like(m)
+    scope[..., 0], scope[..., -1] = 0.1, 0.9
+    assert slot_sharing_loss(scope, nbr, join, cut) > slot_sharing_loss(m, nbr, join, cut)

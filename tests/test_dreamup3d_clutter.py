@@ -44,8 +44,10 @@ def test_clutter_presets_keep_the_design(cfg):
         assert c.segmentation.rgb_gate_init > 0 and c.object.bg_plane_res > c.object.plane_res
         assert 0 < c.train.budget_minutes <= 360 and c.train.ckpt_every_s <= 600
     assert cfg.segmentation.n_slots == 12
-    # the clutter fields default to the shipped behaviour: the cpu network has no colour gate of its own
+    # the clutter fields default to the shipped behaviour: the cpu network has no colour gate of its own, and no
+    # surface-cue term
     assert "gate_rgb" not in dict(DreamUp3D(get_preset("cpu")).named_parameters())
+    assert get_preset("cpu").loss.w_boundary == 0 and all(get_preset(n).loss.w_boundary > 0 for n in ("clutter_cpu", "clutter_gpu"))
 
 
 def test_cache_reads_the_inference_grid_and_grows(dataset, cfg, tmp_path):
@@ -88,6 +90,7 @@ def test_clutter_test_preset_shapes_gradients_and_loss_falls(dataset, cfg):
     for step in range(14):
         out = model(fixed[step % 2], g)
         assert all(torch.isfinite(out[k]) for k in ("obs", "empty", "shape", "att", "sparsity", "kl", "scope"))
+        assert cfg.loss.w_boundary > 0 and 0 < float(out["boundary"]) < 20  # the surface cue term is on and bounded
         opt.zero_grad()
         out["loss"].backward()
         if step == 0:

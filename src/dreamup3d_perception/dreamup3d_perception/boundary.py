@@ -6,7 +6,8 @@ plate. A single object's surface is convex or smooth between close neighbours. T
 criterion of LCCP (Stein et al., CVPR 2014): for neighbours i, j with unit normals n_i, n_j (oriented towards the
 camera) and d = (p_i - p_j) / |p_i - p_j|, the connection is concave when (n_i - n_j) . d < 0, and it is cut when
 the normals also differ by more than ``CONCAVE_DEG``. No labels are read: the cue comes from the input points
-alone, and the model's embedding is trained to agree with it (``LossConfig.w_boundary``) where its own objective
+alone, and the IC-SBP masks are trained to agree with it (``LossConfig.w_boundary``: neighbours joined by the cue share
+a slot, neighbours cut by it do not) where its own objective
 is indifferent (a slot that covers two touching objects explains both of them equally well; docs/dreamup3d.md).
 Pairs farther apart than ``radius_m`` carry no cue. The normals come from the PCA of the ``k_normal`` nearest
 input points; benchmarks/dreamup3d_boundary_cue.py measures the cue against the val split's masks.
@@ -65,29 +66,27 @@ def surface_pairs(
     return nbr, join, cut
 
 
-def affinity_loss(
-    c: torch.Tensor,
-    log_sigma: torch.Tensor,
-    nbr: torch.Tensor,
-    join: torch.Tensor,
-    cut: torch.Tensor,
-    weight: torch.Tensor,
+def slot_sharing_loss(
+    masks: torch.Tensor, nbr: torch.Tensor, join: torch.Tensor, cut: torch.Tensor, eps: float = 1e-4
 ) -> torch.Tensor:
-    """Class-balanced binary cross-entropy between the IC-SBP kernel affinity a_ij = exp(-|c_i - c_j|^2 / sigma)
-    of neighbour pairs and the surface cue: joined pairs towards 1, cut pairs towards 0.
+    """Class-balanced binary cross-entropy between the probability that two neighbouring points fall in the same
+    object slot and the surface cue: joined pairs towards 1, cut pairs towards 0.
 
-    c (B, N, D) the clustering embedding; nbr/join/cut from surface_pairs; weight (B, N) in [0, 1] (the points'
-    object probability, detached) scales both ends of each pair.
+    masks (B, N, S + 2) the IC-SBP masks [m_0 background, m_1..m_S, m_K scope]. Given that a point is an object
+    point, its slot distribution is q_k = m_k / (1 - m_0) (the background probability cancels, so the term does not
+    move points into the background), and a pair shares a slot with P = sum_k q_ik q_jk over the object slots (a
+    point left in the scope shares none). nbr/join/cut from surface_pairs. Each pair is weighted by both points'
+    object probability (detached).
     """
     B, N, k = nbr.shape
-    cj = torch.gather(c, 1, nbr.reshape(B, -1)[..., None].expand(-1, -1, c.shape[-1])).view(B, N, k, -1)
-    d2 = ((c[:, :, None] - cj) ** 2).sum(-1)
-    sigma = log_sigma.float().exp()
-    wj = torch.gather(weight, 1, nbr.reshape(B, -1)).view(B, N, k)
-    w = weight[:, :, None] * wj
-    pull = d2 / sigma  # -log a_ij
-    push = -torch.log((-torch.expm1(-d2 / sigma)).clamp_min(1e-6))  # -log(1 - a_ij)
+    fg = (1.0 - masks[..., 0]).clamp_min(eps)
+    q = masks[..., 1:-1] / fg[..., None]  # (B, N, S)
+    S = q.shape[-1]
+    qj = torch.gather(q, 1, nbr.reshape(B, -1)[..., None].expand(-1, -1, S)).view(B, N, k, S)
+    p_same = (q[:, :, None] * qj).sum(-1).clamp(eps, 1.0 - eps)
+    w_pt = fg.detach()
+    w = w_pt[:, :, None] * torch.gather(w_pt, 1, nbr.reshape(B, -1)).view(B, N, k)
     jw, cw = w * join.float(), w * cut.float()
-    l_join = (pull * jw).sum() / jw.sum().clamp_min(1.0)
-    l_cut = (push * cw).sum() / cw.sum().clamp_min(1.0)
+    l_join = -(torch.log(p_same) * jw).sum() / jw.sum().clamp_min(1.0)
+    l_cut = -(torch.log1p(-p_same) * cw).sum() / cw.sum().clamp_min(1.0)
     return 0.5 * (l_join + l_cut)

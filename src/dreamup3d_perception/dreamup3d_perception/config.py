@@ -135,7 +135,7 @@ class LossConfig:
     w_sparsity: float = 0.1
     w_kl: float = 1e-3
     w_scope: float = 0.5  # leftover scope penalty (ObPose eq. 5.12)
-    w_boundary: float = 0.0  # > 0: the IC-SBP affinity of neighbouring points agrees with the surface cue (dreamup3d_perception.boundary)
+    w_boundary: float = 0.0  # > 0: neighbouring points share an IC-SBP slot as the surface cue says (dreamup3d_perception.boundary)
     rho_empty: float = 1.0  # density of the empty-space samples (uniform along the ray)
 
 
@@ -308,8 +308,8 @@ def _test() -> DreamUp3DConfig:
 # the clutter presets fix the IC-SBP kernel at the learned one's start, 1 / (K ln 2): learned, it widens over
 # training while the slots in use fall from 9 to under 5 per scene (docs/dreamup3d.md, Decisions)
 CLUTTER_KERNEL_SIGMA = {k: 1.0 / (k * math.log(2.0)) for k in (12, 16)}
-# ... and train the embedding's affinity of neighbouring points against the concave-crease cue: with the kernel
-# fixed, the slots in use still fall, because a slot that covers two touching objects satisfies the objective
+# ... and train neighbouring points to share a slot, or not across a concave crease: with the kernel fixed, the
+# slots in use still fall, because a slot that covers two touching objects satisfies the objective
 CLUTTER_W_BOUNDARY = 1.0
 
 

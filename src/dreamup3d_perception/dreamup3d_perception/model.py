@@ -19,7 +19,7 @@ import torch.nn.functional as F
 from scipy.spatial import cKDTree
 from torch import nn
 
-from dreamup3d_perception.boundary import affinity_loss, surface_pairs
+from dreamup3d_perception.boundary import slot_sharing_loss, surface_pairs
 from dreamup3d_perception.config import DreamUp3DConfig
 from dreamup3d_perception.nets import PlaneGRAF, PointEncoder, PointUNet, TriplaneGRAF, icsbp, mlp
 from dreamup3d_perception.so3 import min_volume_box
@@ -450,11 +450,11 @@ class DreamUp3D(nn.Module):
         l_kl = (kl * valid.float()).sum() / valid.float().sum().clamp_min(1.0)
         l_kl = l_kl + 0.5 * (bg_mu**2 + bg_lv.exp() - 1 - bg_lv).sum(-1).mean()
 
-        # the embedding's affinity of neighbouring points against the surface cue (touching objects apart)
+        # neighbouring points share a slot where the surface cue joins them, not across a concave crease
         l_boundary = torch.zeros(())
         if lc.w_boundary > 0 and batch.cam is not None:
             nbr, join, cut = surface_pairs(batch.points, batch.cam)
-            l_boundary = affinity_loss(emb["c"], self.kernel_log_sigma(), nbr, join, cut, 1.0 - masks[..., 0].detach())
+            l_boundary = slot_sharing_loss(masks, nbr, join, cut)
 
         loss = (
             lc.w_obs * l_obs
