@@ -1,11 +1,13 @@
 """Run DreamUp3D (and ObPose mode) and the geometric baseline on the REAL RGB-D frames in ../shared/realdata/.
 
     .venv/bin/python benchmarks/dreamup3d_realdata.py [--realdata ../shared/realdata] [--out benchmarks/results]
+        [--checkpoint CKPT --name STEM]
 
 Nothing is tuned on these frames (sim-trained model, default options). Frames are used in the camera
 frame (T_world_camera unknown: the table frame comes from the RANSAC plane; the geometric baseline is
 given the table frame of DreamUp3D's RANSAC plane as its world). Writes overlays
-(benchmarks/results/dreamup3d_real_<frame>.png) and benchmarks/results/dreamup3d_realdata.json/.md with
+(benchmarks/results/<STEM>_<frame>.png) and benchmarks/results/<STEM>.json/.md (STEM: dreamup3d_realdata for the
+shipped model) with
 ARI-FG / MSC-FG where the folder has masks (m2t2-real4: pseudo-labels, not ground truth; graspnet: none).
 The frames themselves are never copied into the repository.
 """
@@ -67,6 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--realdata", default=str(REPO.parent / "shared" / "realdata"), help="realdata directory")
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results"), help="results directory")
     p.add_argument("--checkpoint", default=None, help="DreamUp3D model.pt (default: the shipped one)")
+    p.add_argument("--name", default="dreamup3d_realdata", help="file stem of the table and the overlays")
     args = p.parse_args(argv)
     root = Path(args.realdata)
     if not root.exists():
@@ -126,11 +129,13 @@ def main(argv: list[str] | None = None) -> int:
         for a in ax:
             a.axis("off")
         fig.tight_layout()
-        fig.savefig(out / f"dreamup3d_real_{name}.png", dpi=80)
+        fig.savefig(out / (f"dreamup3d_real_{name}.png" if args.name == "dreamup3d_realdata" else f"{args.name}_{name}.png"), dpi=80)
         plt.close(fig)
         print(json.dumps(row))
-    (out / "dreamup3d_realdata.json").write_text(json.dumps({"frames": rows, "command": " ".join(sys.argv)}, indent=2) + "\n")
+    (out / f"{args.name}.json").write_text(json.dumps({"frames": rows, "command": " ".join(sys.argv)}, indent=2) + "\n")
+    model = args.checkpoint or "the shipped model"
     md = ["# DreamUp3D vs the geometric baseline on real RGB-D frames (no tuning on them)", "",
+          f"Command: `{' '.join(['.venv/bin/python', 'benchmarks/dreamup3d_realdata.py'] + sys.argv[1:])}` ({model})", "",
           "| frame | pipeline | objects | ARI-FG | MSC-FG | s |", "|---|---|---|---|---|---|"]
     for row in rows:
         for pname in pipes:
@@ -141,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
             md.append(f"| {row['frame']} | {pname} | {r.get('objects', '')} | {r.get('ari_fg', 'no masks')} | "
                       f"{r.get('msc_fg', '')} | {r.get('seconds', '')} |")
     md += ["", "m2t2 masks are pseudo-labels of unknown origin (see the folder README); graspnet has no masks.", ""]
-    (out / "dreamup3d_realdata.md").write_text("\n".join(md))
+    (out / f"{args.name}.md").write_text("\n".join(md))
     return 0
 
 
