@@ -28,6 +28,8 @@ candidates:
     options: {voxels_infer: 8}
   - name: voxels 16
     options: {voxels_infer: 16}
+  - name: the training's grid and threshold
+    options: {voxels_infer: 8, occupancy_threshold: 0.5}
   - name: occupancy 0.5
     options: {occupancy_threshold: 0.5}
   - name: occupancy 0.7
