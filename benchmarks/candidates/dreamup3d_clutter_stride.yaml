@@ -1,6 +1,6 @@
 # The pixel grid a 640x480 clutter frame is read on (the model's input resolution), on the validation scenes:
 #   .venv/bin/python benchmarks/compare_options.py benchmarks/candidates/dreamup3d_clutter_stride.yaml \
-#       --option checkpoint=runs/dreamup3d_clutter_cpu/best/model.pt --limit 20
+#       --option checkpoint=models/dreamup3d_clutter_cpu/training/best/model.pt --limit 20
 pipeline: dreamup3d
 data: data/clutter
 split: val
