@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         for a in ax:
             a.axis("off")
         fig.tight_layout()
-        fig.savefig(out / (f"dreamup3d_real_{name}.png" if args.name == "dreamup3d_realdata" else f"{args.name}_{name}.png"), dpi=80)
+        fig.savefig(out / f"{args.name}_{name}.png", dpi=80)
         plt.close(fig)
         print(json.dumps(row))
     (out / f"{args.name}.json").write_text(json.dumps({"frames": rows, "command": " ".join(sys.argv)}, indent=2) + "\n")
@@ -145,6 +145,11 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             md.append(f"| {row['frame']} | {pname} | {r.get('objects', '')} | {r.get('ari_fg', 'no masks')} | "
                       f"{r.get('msc_fg', '')} | {r.get('seconds', '')} |")
+    for pname in pipes:  # the mean over the frames with masks, as the README quotes it
+        scores = [row[pname]["ari_fg"] for row in rows if "ari_fg" in row.get(pname, {})]
+        if scores:
+            md.append(f"| mean of {len(scores)} frames with masks | {pname} | | {np.mean(scores):.4f} | "
+                      f"{np.mean([row[pname]['msc_fg'] for row in rows if 'msc_fg' in row.get(pname, {})]):.4f} | |")
     md += ["", "m2t2 masks are pseudo-labels of unknown origin (see the folder README); graspnet has no masks.", ""]
     (out / f"{args.name}.md").write_text("\n".join(md))
     return 0

@@ -6,9 +6,9 @@ plate. A single object's surface is convex or smooth between close neighbours. T
 criterion of LCCP (Stein et al., CVPR 2014): for neighbours i, j with unit normals n_i, n_j (oriented towards the
 camera) and d = (p_i - p_j) / |p_i - p_j|, the connection is concave when (n_i - n_j) . d < 0, and it is cut when
 the normals also differ by more than ``CONCAVE_DEG``. No labels are read: the cue comes from the input points
-alone, and the IC-SBP masks are trained to agree with it (``LossConfig.w_boundary``: neighbours joined by the cue share
-a slot, neighbours cut by it do not) where its own objective
-is indifferent (a slot that covers two touching objects explains both of them equally well; docs/dreamup3d.md).
+alone, and the IC-SBP masks are trained to agree with it (``LossConfig.w_boundary``: neighbours joined by the cue
+share a slot, neighbours cut by it do not) where the rest of the objective is indifferent (a slot that covers two
+touching objects explains both of them equally well; docs/dreamup3d.md).
 Pairs farther apart than ``radius_m`` carry no cue. The normals come from the PCA of the ``k_normal`` nearest
 input points; benchmarks/dreamup3d_boundary_cue.py measures the cue against the val split's masks.
 """

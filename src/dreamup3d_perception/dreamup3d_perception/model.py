@@ -452,7 +452,9 @@ class DreamUp3D(nn.Module):
 
         # neighbouring points share a slot where the surface cue joins them, not across a concave crease
         l_boundary = torch.zeros(())
-        if lc.w_boundary > 0 and batch.cam is not None:
+        if lc.w_boundary > 0:
+            if batch.cam is None:
+                raise ValueError("loss.w_boundary > 0 needs the input view's camera centre (Batch.cam)")
             nbr, join, cut = surface_pairs(batch.points, batch.cam)
             l_boundary = slot_sharing_loss(masks, nbr, join, cut)
 
